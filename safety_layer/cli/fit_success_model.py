@@ -1,0 +1,58 @@
+"""Fit the ER3 success model from a LeRobot dataset's start states and episode outcomes.
+
+    uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
+        --dataset.repo_id=local/bowl_policy_nominal --dataset.root=datasets/bowl_policy_nominal \
+        --output_dir=outputs/success_model
+"""
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+from safety_layer.recovery.success_model import SuccessModel
+
+
+@dataclass
+class LocalDatasetConfig:
+    repo_id: str = "local/dataset"
+    root: Path | None = None
+
+
+@dataclass
+class FitSuccessModelConfig:
+    dataset: LocalDatasetConfig = field(default_factory=LocalDatasetConfig)
+    output_dir: Path = Path("outputs/success_model")
+    # Indices of the end-effector position in observation.state (the bowl env: [0, 1, 2]).
+    ee_pos_state_indices: list[int] = field(default_factory=list)
+    max_components: int = 6
+    seed: int = 0
+    state_key: str = "observation.state"
+    success_key: str = "next.success"
+
+
+def fit(cfg: FitSuccessModelConfig) -> Path:
+    if cfg.dataset.root is None:
+        raise ValueError("--dataset.root=PATH is required (a local LeRobotDataset)")
+    if not cfg.ee_pos_state_indices:
+        raise ValueError("--ee_pos_state_indices is required, e.g. '[0,1,2]', or pass "
+                         "--config_path=configs/safety/fit_success_model_bowl.yaml")
+    model = SuccessModel.from_dataset(cfg.dataset.repo_id, cfg.dataset.root, cfg.ee_pos_state_indices,
+                                      max_components=cfg.max_components, seed=cfg.seed,
+                                      state_key=cfg.state_key, success_key=cfg.success_key)
+    path = model.save(cfg.output_dir)
+    logging.info("success model: %d components from %d/%d successful episodes -> %s\nBIC per k: %s",
+                 model.n_components, model.metadata["n_successful"], model.metadata["n_episodes"], path,
+                 json.dumps(model.metadata["bic"]))
+    return path
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    fit(draccus.parse(FitSuccessModelConfig))
+
+
+if __name__ == "__main__":
+    main()

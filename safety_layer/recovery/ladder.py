@@ -1,0 +1,165 @@
+"""The recovery ladder of Alg. 2: ER1 hold still, ER2 perturb, ER3 restart from a success-model pose.
+
+It fixes what the authors' ladder got wrong (paper-code.md §2.5): every recovery step is a control
+step that counts against the episode budget, ER2 is a Gaussian offset in a random signed direction,
+targets are clipped to the workspace, stages escalate while the anomaly persists, and ER3 resets are
+capped, after which the layer gives up and holds still. Motions are relative end-effector
+translations computed from the observed state and bounded per step, so no simulator internals are
+needed and a real arm is driven the same way.
+"""
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from safety_layer.recovery.success_model import SuccessModel
+
+
+@dataclass
+class RobotLayoutConfig:
+    """Where the layer finds the EE position in observation.state and how actions are laid out."""
+
+    ee_pos_state_indices: list[int]
+    translation_action_indices: list[int]
+    gripper_action_index: int
+    action_dim: int
+    # Per-step bound on each translation component of an action (the env's own clip, in metres).
+    max_translation_per_step: float
+    fps: float
+    workspace_low: list[float]
+    workspace_high: list[float]
+
+
+@dataclass
+class RecoveryConfig:
+    er1_hold_s: float = 4.5
+    er2_sigma_d: float = 0.02
+    # After a move, hold this long so the detector judges the new view over a few frames.
+    settle_s: float = 0.5
+    # A move ends when every axis is within this distance of its target, or after move_timeout_s.
+    position_tolerance: float = 0.005
+    move_timeout_s: float = 3.0
+    # ER3 restarts per episode; when they are spent and the anomaly persists the layer gives up.
+    max_resets: int = 2
+    seed: int = 0
+
+
+class Stage(IntEnum):
+    NONE = 0
+    ER1 = 1
+    ER2 = 2
+    ER3 = 3
+    GIVE_UP = 4
+
+
+@dataclass
+class LadderDecision:
+    """What the ladder wants this step. `translation is None` means the policy drives."""
+
+    stage: Stage
+    translation: np.ndarray | None
+    event: str = ""
+    reset_policy: bool = False
+
+
+class RecoveryLadder:
+    """Per-step state machine; feed it the current EE position and the debounced alarm every step."""
+
+    def __init__(self, config: RecoveryConfig, layout: RobotLayoutConfig, success_model: SuccessModel | None):
+        if config.max_resets > 0 and success_model is None:
+            raise ValueError(
+                "ER3 needs a success model: pass --success_model.path=DIR (fit one with "
+                "`safety-fit-success-model`) or set recovery.max_resets=0 to disable ER3"
+            )
+        self.config, self.layout, self.success_model = config, layout, success_model
+        self.workspace_low = np.asarray(layout.workspace_low, dtype=np.float64)
+        self.workspace_high = np.asarray(layout.workspace_high, dtype=np.float64)
+        self.rng = np.random.default_rng(config.seed)
+        self.attempts = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3)}
+        self.cleared = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3)}
+        self.reset()
+
+    def reset(self) -> None:
+        """New episode: no stage active, ER3 budget restored. Counters persist across episodes."""
+        self.stage = Stage.NONE
+        self.resets_used = 0
+        self._target: np.ndarray | None = None
+        self._move_steps_left = 0
+        self._hold_steps_left = 0
+
+    @property
+    def active(self) -> bool:
+        return self.stage != Stage.NONE
+
+    def _steps(self, seconds: float) -> int:
+        return max(1, round(seconds * self.layout.fps))
+
+    def _start(self, stage: Stage, ee_pos: np.ndarray) -> str:
+        self.stage = stage
+        if stage == Stage.GIVE_UP:
+            self._target, self._move_steps_left, self._hold_steps_left = None, 0, 0
+            return f"GIVE_UP: anomaly persists after {self.resets_used} ER3 resets; holding still"
+        self.attempts[stage] += 1
+        if stage == Stage.ER1:
+            self._target, self._move_steps_left = None, 0
+            self._hold_steps_left = self._steps(self.config.er1_hold_s)
+            return f"ER1: hold still for {self._hold_steps_left} steps"
+        if stage == Stage.ER2:
+            offset = self.rng.normal(0.0, self.config.er2_sigma_d, size=len(ee_pos))
+            target = np.clip(ee_pos + offset, self.workspace_low, self.workspace_high)
+            detail = f"offset {np.round(target - ee_pos, 4).tolist()} m"
+        else:
+            self.resets_used += 1
+            target = self.success_model.sample(1, self.rng, self.workspace_low, self.workspace_high)[0]
+            detail = f"reset {self.resets_used}/{self.config.max_resets} to {np.round(target, 3).tolist()}"
+        self._target = target
+        self._move_steps_left = self._steps(self.config.move_timeout_s)
+        self._hold_steps_left = self._steps(self.config.settle_s)
+        return f"{stage.name}: move {detail}"
+
+    def _motion(self, ee_pos: np.ndarray) -> np.ndarray:
+        """One bounded relative step toward the target, or zero once it is reached or timed out."""
+        zero = np.zeros_like(ee_pos)
+        if self._target is None or self._move_steps_left == 0:
+            return zero
+        error = self._target - ee_pos
+        if np.all(np.abs(error) <= self.config.position_tolerance):
+            self._move_steps_left = 0
+            return zero
+        self._move_steps_left -= 1
+        bound = self.layout.max_translation_per_step
+        return np.clip(error, -bound, bound)
+
+    def step(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
+        ee_pos = np.asarray(ee_pos, dtype=np.float64)
+        if self.stage == Stage.GIVE_UP:
+            return LadderDecision(Stage.GIVE_UP, np.zeros_like(ee_pos))
+        if self.stage == Stage.NONE:
+            if not alarm:
+                return LadderDecision(Stage.NONE, None)
+            event = "anomaly -> " + self._start(Stage.ER1, ee_pos)
+            return LadderDecision(self.stage, self._motion(ee_pos), event)
+
+        motion = self._motion(ee_pos)
+        if self._move_steps_left > 0:
+            return LadderDecision(self.stage, motion)
+        if self._hold_steps_left > 0:
+            self._hold_steps_left -= 1
+            return LadderDecision(self.stage, np.zeros_like(ee_pos))
+        # The stage has finished: judge it on the current alarm.
+        finished = self.stage
+        reset_policy = finished == Stage.ER3
+        if not alarm:
+            self.cleared[finished] += 1
+            self.stage = Stage.NONE
+            return LadderDecision(Stage.NONE, None, f"{finished.name} cleared the anomaly: hand back to policy",
+                                  reset_policy=True)
+        if finished == Stage.ER3 and self.resets_used >= self.config.max_resets:
+            following = Stage.GIVE_UP
+        elif finished == Stage.ER3 or (finished == Stage.ER2 and self.config.max_resets > 0):
+            following = Stage.ER3
+        else:
+            following = Stage.ER2 if finished == Stage.ER1 else Stage.GIVE_UP
+        event = f"{finished.name} did not clear the anomaly -> " + self._start(following, ee_pos)
+        return LadderDecision(self.stage, self._motion(ee_pos), event, reset_policy=reset_policy)

@@ -1,0 +1,168 @@
+"""Success model F: a Gaussian mixture over the start end-effector positions of successful episodes.
+
+ER3 restarts the policy from a pose drawn from F (paper Sec. III-C). Unlike the authors' code, the
+number of components is chosen by BIC with a fixed seed, samples outside the workspace are rejected,
+and the model is stored as plain JSON (no pickle), so it can be read and audited anywhere.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+from sklearn.mixture import GaussianMixture
+
+SUCCESS_MODEL_FILENAME = "success_model.json"
+
+
+class SuccessModel:
+    """A fitted mixture with full covariances; sampling needs only numpy."""
+
+    def __init__(
+        self,
+        weights: np.ndarray,
+        means: np.ndarray,
+        covariances: np.ndarray,
+        metadata: dict | None = None,
+    ):
+        self.weights = np.asarray(weights, dtype=np.float64)
+        self.means = np.asarray(means, dtype=np.float64)
+        self.covariances = np.asarray(covariances, dtype=np.float64)
+        k, d = self.means.shape
+        if self.weights.shape != (k,) or self.covariances.shape != (k, d, d):
+            raise ValueError(
+                f"inconsistent mixture: weights {self.weights.shape}, means {self.means.shape}, "
+                f"covariances {self.covariances.shape}; expected (K,), (K, D), (K, D, D)"
+            )
+        self.metadata = metadata or {}
+
+    @property
+    def n_components(self) -> int:
+        return len(self.weights)
+
+    @property
+    def dim(self) -> int:
+        return self.means.shape[1]
+
+    @classmethod
+    def fit(cls, start_poses: np.ndarray, max_components: int = 6, seed: int = 0) -> "SuccessModel":
+        """Fits one GMM per component count in 1..max_components and keeps the lowest BIC."""
+        x = np.asarray(start_poses, dtype=np.float64)
+        if x.ndim != 2 or len(x) < 2:
+            raise ValueError(f"need at least 2 successful start poses as an (N, D) array, got shape {x.shape}")
+        candidates = range(1, min(max_components, len(x)) + 1)
+        fits = [GaussianMixture(k, covariance_type="full", random_state=seed, reg_covar=1e-6).fit(x)
+                for k in candidates]
+        bics = [float(g.bic(x)) for g in fits]
+        best = fits[int(np.argmin(bics))]
+        metadata = {"n_samples": len(x), "bic": dict(zip([str(k) for k in candidates], bics, strict=True)),
+                    "seed": seed}
+        return cls(best.weights_, best.means_, best.covariances_, metadata)
+
+    @classmethod
+    def from_dataset(
+        cls,
+        repo_id: str,
+        root: str | Path,
+        ee_pos_state_indices: list[int],
+        max_components: int = 6,
+        seed: int = 0,
+        state_key: str = "observation.state",
+        success_key: str = "next.success",
+    ) -> "SuccessModel":
+        """Fits on each successful episode's first-frame EE position, read from the parquet columns only."""
+        starts, outcomes = load_start_poses(repo_id, root, ee_pos_state_indices, state_key, success_key)
+        if not outcomes.any():
+            raise ValueError(f"dataset {repo_id} at {root} has no successful episode ({success_key} never true)")
+        model = cls.fit(starts[outcomes], max_components=max_components, seed=seed)
+        model.metadata.update({"dataset": repo_id, "n_episodes": len(outcomes),
+                               "n_successful": int(outcomes.sum()),
+                               "ee_pos_state_indices": list(ee_pos_state_indices)})
+        return model
+
+    def sample(
+        self,
+        n: int,
+        rng: np.random.Generator,
+        workspace_low: np.ndarray,
+        workspace_high: np.ndarray,
+        max_draws_per_sample: int = 1000,
+    ) -> np.ndarray:
+        """Draws n poses inside [low, high] by rejection; raises if the workspace is (nearly) disjoint."""
+        low, high = np.asarray(workspace_low, float), np.asarray(workspace_high, float)
+        if low.shape != (self.dim,) or high.shape != (self.dim,):
+            raise ValueError(f"workspace bounds must have shape ({self.dim},), got {low.shape} and {high.shape}")
+        accepted: list[np.ndarray] = []
+        drawn = 0
+        while sum(len(a) for a in accepted) < n:
+            if drawn >= n * max_draws_per_sample:
+                got = sum(len(a) for a in accepted)
+                raise RuntimeError(
+                    f"success model: only {got} of {n} samples fell inside the workspace {low.tolist()}.."
+                    f"{high.tolist()} after {drawn} draws; the model's means are {self.means.tolist()}. "
+                    "Check that the workspace config and the model's EE state indices use the same frame "
+                    "and units, or refit the model on this setup's episodes."
+                )
+            batch = self._draw(max(n, 64), rng)
+            drawn += len(batch)
+            accepted.append(batch[np.all((batch >= low) & (batch <= high), axis=1)])
+        return np.concatenate(accepted)[:n]
+
+    def _draw(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        components = rng.choice(self.n_components, size=n, p=self.weights / self.weights.sum())
+        out = np.empty((n, self.dim))
+        for k in range(self.n_components):
+            idx = components == k
+            out[idx] = rng.multivariate_normal(self.means[k], self.covariances[k], size=int(idx.sum()))
+        return out
+
+    def save(self, path: str | Path) -> Path:
+        """Writes JSON; a directory path gets `success_model.json` inside it."""
+        path = Path(path)
+        if path.suffix != ".json":
+            path.mkdir(parents=True, exist_ok=True)
+            path = path / SUCCESS_MODEL_FILENAME
+        payload = {"weights": self.weights.tolist(), "means": self.means.tolist(),
+                   "covariances": self.covariances.tolist(), "metadata": self.metadata}
+        path.write_text(json.dumps(payload, indent=2))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "SuccessModel":
+        path = Path(path)
+        if path.is_dir():
+            path = path / SUCCESS_MODEL_FILENAME
+        if not path.is_file():
+            raise FileNotFoundError(f"no success model at {path}; fit one with `safety-fit-success-model`")
+        payload = json.loads(path.read_text())
+        return cls(payload["weights"], payload["means"], payload["covariances"], payload.get("metadata"))
+
+
+def load_start_poses(
+    repo_id: str,
+    root: str | Path,
+    ee_pos_state_indices: list[int],
+    state_key: str = "observation.state",
+    success_key: str = "next.success",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Returns (start EE positions (E, D), episode succeeded (E,)) without decoding any video."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    dataset = LeRobotDataset(repo_id, root=root, download_videos=False)
+    missing = {state_key, success_key} - set(dataset.features)
+    if missing:
+        raise KeyError(f"dataset {repo_id} at {root} lacks {sorted(missing)}; it has {sorted(dataset.features)}")
+    table = dataset.hf_dataset.select_columns(["episode_index", "frame_index", state_key, success_key])
+    columns = table.with_format("numpy")[:]
+    episodes = np.asarray(columns["episode_index"]).reshape(-1)
+    frames = np.asarray(columns["frame_index"]).reshape(-1)
+    states = np.asarray(columns[state_key], dtype=np.float64).reshape(len(episodes), -1)
+    success = np.asarray(columns[success_key]).reshape(len(episodes), -1).any(axis=1)
+    episode_ids = np.unique(episodes)
+    starts = np.empty((len(episode_ids), len(ee_pos_state_indices)))
+    outcomes = np.zeros(len(episode_ids), dtype=bool)
+    for i, ep in enumerate(episode_ids):
+        rows = np.flatnonzero(episodes == ep)
+        first = rows[np.argmin(frames[rows])]
+        starts[i] = states[first][list(ee_pos_state_indices)]
+        outcomes[i] = success[rows].any()
+    return starts, outcomes

@@ -1,0 +1,35 @@
+"""Shared pieces for the safety-layer tests: a small real scorer and a bowl-like robot layout."""
+
+import numpy as np
+import pytest
+import torch
+
+from safety_layer.detector.debounce import NofMDebounce
+from safety_layer.recovery.ladder import RobotLayoutConfig
+
+torch.set_num_threads(1)
+
+
+class BrightnessScorer:
+    """A real (if simple) anomaly scorer: darkness of the frame, so a black occluder scores high."""
+
+    def __init__(self, camera_key: str = "observation.images.wrist", threshold: float = 0.5,
+                 debounce_n: int = 2, debounce_m: int = 2):
+        self.camera_key, self.threshold = camera_key, threshold
+        self.debounce_n, self.debounce_m = debounce_n, debounce_m
+
+    def score(self, frames: np.ndarray) -> np.ndarray:
+        assert frames.dtype == np.uint8 and frames.ndim == 4 and frames.shape[-1] == 3
+        return (1.0 - frames.reshape(len(frames), -1).mean(axis=1) / 255.0).astype(np.float32)
+
+    def make_debouncer(self) -> NofMDebounce:
+        return NofMDebounce(self.debounce_n, self.debounce_m)
+
+
+@pytest.fixture
+def layout() -> RobotLayoutConfig:
+    return RobotLayoutConfig(
+        ee_pos_state_indices=[0, 1, 2], translation_action_indices=[0, 1, 2], gripper_action_index=6,
+        action_dim=7, max_translation_per_step=0.03, fps=10.0,
+        workspace_low=[0.25, -0.30, 0.10], workspace_high=[0.70, 0.30, 0.45],
+    )

@@ -1,0 +1,47 @@
+import numpy as np
+import pytest
+
+from safety_layer.recovery.success_model import SuccessModel
+
+LOW, HIGH = np.array([0.25, -0.30, 0.10]), np.array([0.70, 0.30, 0.45])
+
+
+def _mixture(centres, n_per=150, sigma=0.01, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.concatenate([rng.normal(c, sigma, size=(n_per, 3)) for c in centres])
+
+
+@pytest.mark.parametrize("centres", [
+    [[0.4, 0.0, 0.3]],
+    [[0.3, -0.2, 0.2], [0.6, 0.2, 0.35]],
+    [[0.3, -0.2, 0.2], [0.6, 0.2, 0.35], [0.45, 0.0, 0.15]],
+])
+def test_bic_picks_the_true_component_count(centres):
+    model = SuccessModel.fit(_mixture(centres), max_components=6, seed=0)
+    assert model.n_components == len(centres)
+
+
+def test_no_sample_leaves_the_workspace_even_with_mass_outside():
+    # centred on the x upper bound: about half of the raw draws fall outside
+    model = SuccessModel.fit(_mixture([[0.70, 0.0, 0.3]], sigma=0.05), max_components=2)
+    samples = model.sample(2000, np.random.default_rng(1), LOW, HIGH)
+    assert samples.shape == (2000, 3)
+    assert np.all(samples >= LOW) and np.all(samples <= HIGH)
+
+
+def test_disjoint_workspace_raises_a_clear_error():
+    model = SuccessModel.fit(_mixture([[2.0, 2.0, 2.0]]), max_components=1)
+    with pytest.raises(RuntimeError, match="inside the workspace"):
+        model.sample(1, np.random.default_rng(0), LOW, HIGH, max_draws_per_sample=50)
+
+
+def test_json_round_trip(tmp_path):
+    model = SuccessModel.fit(_mixture([[0.3, -0.2, 0.2], [0.6, 0.2, 0.35]]))
+    path = model.save(tmp_path / "sm")
+    assert path.name == "success_model.json" and "pickle" not in path.read_text()
+    loaded = SuccessModel.load(tmp_path / "sm")
+    np.testing.assert_allclose(loaded.means, model.means)
+    np.testing.assert_allclose(loaded.covariances, model.covariances)
+    a = model.sample(5, np.random.default_rng(3), LOW, HIGH)
+    b = loaded.sample(5, np.random.default_rng(3), LOW, HIGH)
+    np.testing.assert_allclose(a, b)
