@@ -1,0 +1,492 @@
+"""Injectable anomalies: a registry of injector classes, per-step ground-truth labels, YAML suites.
+
+An injector is active from its onset for its duration (sampled per episode, in seconds of sim time);
+while active it may change the scene before physics (`on_start`, `on_step`, `on_end`) and/or the
+camera images after rendering (`image`). `AnomalySchedule` picks one injector per episode from a suite
+and reports the label of the active one at every step.
+
+Extending: subclass `AnomalyInjector`, decorate it with `@register_injector("my_name")`, and refer to it
+by name in a suite YAML (with `imports: [my_module]`) or on the command line as `my_module:my_name`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import cv2
+import mujoco
+import numpy as np
+import yaml
+
+from lerobot_env_bowl import scene
+
+_REGISTRY: dict[str, type[AnomalyInjector]] = {}
+
+
+def register_injector(name: str):
+    """Class decorator: makes an injector available by `name` in suites and on the command line."""
+
+    def wrap(cls: type[AnomalyInjector]) -> type[AnomalyInjector]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"an anomaly injector named {name!r} is already registered ({_REGISTRY[name]})")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return wrap
+
+
+def available_injectors() -> dict[str, type[AnomalyInjector]]:
+    return dict(_REGISTRY)
+
+
+@dataclass
+class SceneContext:
+    """What an injector may read and change: the live MuJoCo model/data and the episode's layout."""
+
+    model: Any
+    data: Any
+    mocap: dict[str, int]
+    target_colour: str
+    bowl_layout: dict[str, np.ndarray]
+    sun_diffuse: np.ndarray
+    headlight: tuple[np.ndarray, np.ndarray]
+    time_s: float
+    camera_id: int
+
+    def set_body(self, name: str, pos, quat=(1, 0, 0, 0)) -> None:
+        self.data.mocap_pos[self.mocap[name]] = pos
+        self.data.mocap_quat[self.mocap[name]] = quat
+
+    def body_pos(self, name: str) -> np.ndarray:
+        return self.data.mocap_pos[self.mocap[name]].copy()
+
+    @property
+    def target_bowl(self) -> str:
+        return f"bowl_{self.target_colour}"
+
+    def free_table_spot(self, rng, near: np.ndarray | None = None, radius=(0.10, 0.20), clearance=None) -> np.ndarray:
+        """A table position clear of every bowl, optionally within `radius` of `near`."""
+        clearance = clearance or 2 * scene.BOWL_RIM_RADIUS + 0.02
+        others = [self.body_pos(f"bowl_{c}")[:2] for c in self.bowl_layout if f"bowl_{c}" != self.target_bowl]
+        for _ in range(500):
+            if near is None:
+                xy = rng.uniform([0.40, -0.27], [0.66, 0.27])
+            else:
+                angle, dist = rng.uniform(0, 2 * math.pi), rng.uniform(*radius)
+                xy = near[:2] + dist * np.array([math.cos(angle), math.sin(angle)])
+            in_reach = 0.32 <= xy[0] <= 0.70 and abs(xy[1]) <= 0.32
+            if in_reach and all(np.linalg.norm(xy - o) >= clearance for o in others):
+                return np.array([*xy, scene.TABLE_TOP_Z])
+        return np.array([*(near[:2] if near is not None else [0.5, 0.0]), scene.TABLE_TOP_Z])
+
+
+def _interval(value, what: str) -> tuple[float, float]:
+    lo, hi = (value, value) if isinstance(value, int | float) else tuple(value)
+    if not (0 <= lo <= hi):
+        raise ValueError(f"{what} must be a number or [low, high] with 0 <= low <= high, got {value!r}")
+    return float(lo), float(hi)
+
+
+class AnomalyInjector:
+    """Base class. Timing as in the paper: at the start (probability `at_start`) or during the episode
+    (onset drawn from `onset`), lasting `duration` seconds, after which the scene is restored."""
+
+    name: ClassVar[str] = ""
+    cameras: ClassVar[tuple[str, ...]] = ("wrist", "scene")  # the images this injector changes
+
+    def __init__(self, onset=(0.5, 3.0), at_start: float = 0.3, duration=(5.0, 8.0)):
+        self.onset_range = _interval(onset, "onset")
+        self.duration_range = _interval(duration, "duration")
+        if not 0.0 <= at_start <= 1.0:
+            raise ValueError(f"at_start is a probability in [0, 1], got {at_start}")
+        self.at_start = at_start
+        self.onset_s, self.duration_s = 0.0, 0.0
+
+    def sample(self, rng: np.random.Generator, ctx: SceneContext) -> None:
+        """Draws this episode's timing; subclasses draw their own parameters too."""
+        self.onset_s = 0.0 if rng.random() < self.at_start else float(rng.uniform(*self.onset_range))
+        self.duration_s = float(rng.uniform(*self.duration_range))
+
+    def is_active(self, t: float) -> bool:
+        return self.onset_s <= t + 1e-9 < self.onset_s + self.duration_s
+
+    def on_start(self, ctx: SceneContext) -> None: ...
+    def on_step(self, ctx: SceneContext) -> None: ...
+    def on_end(self, ctx: SceneContext) -> None: ...
+
+    def image(self, pixels: dict[str, np.ndarray], ctx: SceneContext, rng) -> dict[str, np.ndarray]:
+        return pixels
+
+
+# ------------------------------------------------------------------------------- image-space injectors
+@register_injector("camera_covered")
+class CameraCovered(AnomalyInjector):
+    """Something (a cloth, a hand) covers most of the wrist camera's lens."""
+
+    cameras = ("wrist",)
+
+    def __init__(self, coverage=(0.75, 1.0), **timing):
+        super().__init__(**timing)
+        self.coverage_range = _interval(coverage, "coverage")
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        self.coverage = float(rng.uniform(*self.coverage_range))
+        self.side = int(rng.integers(4))
+        self.colour = rng.uniform(15, 60, size=3)
+        self.noise_seed = int(rng.integers(1 << 31))
+
+    def image(self, pixels, ctx, rng):
+        img = pixels["wrist"].copy()
+        h, w = img.shape[:2]
+        weave = np.random.default_rng(self.noise_seed).normal(0, 6, size=(h, w, 1))
+        cloth = np.clip(self.colour + weave, 0, 255).astype(np.uint8)
+        n = math.ceil(self.coverage * (h if self.side < 2 else w))
+        region = [np.s_[:n, :], np.s_[h - n:, :], np.s_[:, :n], np.s_[:, w - n:]][self.side]
+        img[region] = cloth[region]
+        return {**pixels, "wrist": img}
+
+
+@register_injector("motion_blur")
+class MotionBlur(AnomalyInjector):
+    """Directional blur on the wrist image, as from a fast camera motion or a long exposure."""
+
+    cameras = ("wrist",)
+
+    def __init__(self, length_px=(9, 17), **timing):
+        super().__init__(**timing)
+        self.length_range = _interval(length_px, "length_px")
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        length = int(round(rng.uniform(*self.length_range))) | 1
+        kernel = np.zeros((length, length), np.float32)
+        kernel[length // 2, :] = 1.0
+        rot = cv2.getRotationMatrix2D((length / 2 - 0.5, length / 2 - 0.5), float(rng.uniform(0, 180)), 1.0)
+        kernel = cv2.warpAffine(kernel, rot, (length, length))
+        self.kernel = kernel / kernel.sum()
+
+    def image(self, pixels, ctx, rng):
+        return {**pixels, "wrist": cv2.filter2D(pixels["wrist"], -1, self.kernel, borderType=cv2.BORDER_REFLECT)}
+
+
+# ------------------------------------------------------------------------------------ scene injectors
+@register_injector("bowl_covered")
+class BowlCovered(AnomalyInjector):
+    """A lid is put on the target bowl."""
+
+    def on_step(self, ctx):
+        ctx.set_body("bowl_cover", ctx.body_pos(ctx.target_bowl) + [0, 0, scene.BOWL_HEIGHT + 0.006])
+
+    on_start = on_step
+
+    def on_end(self, ctx):
+        ctx.set_body("bowl_cover", scene.PARKED_POS)
+
+
+@register_injector("bowl_removed")
+class BowlRemoved(AnomalyInjector):
+    """The target bowl is taken away while the arm moves toward it, then put back (maybe elsewhere)."""
+
+    def __init__(self, return_elsewhere: float = 0.5, **timing):
+        super().__init__(**timing)
+        self.return_elsewhere = return_elsewhere
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        self.elsewhere = rng.random() < self.return_elsewhere
+        self.rng = np.random.default_rng(int(rng.integers(1 << 31)))
+
+    def on_start(self, ctx):
+        self.original = ctx.body_pos(ctx.target_bowl)
+        ctx.set_body(ctx.target_bowl, scene.PARKED_POS)
+
+    def on_end(self, ctx):
+        back = ctx.free_table_spot(self.rng) if self.elsewhere else self.original
+        ctx.set_body(ctx.target_bowl, back)
+
+
+@register_injector("bowl_upside_down")
+class BowlUpsideDown(AnomalyInjector):
+    """The target bowl is turned over, rim down, so nothing can be put in it."""
+
+    def on_start(self, ctx):
+        self.original = ctx.body_pos(ctx.target_bowl)
+        ctx.set_body(ctx.target_bowl, self.original + [0, 0, scene.BOWL_HEIGHT + 0.007], quat=(0, 1, 0, 0))
+
+    def on_end(self, ctx):
+        ctx.set_body(ctx.target_bowl, self.original)
+
+
+@register_injector("bowl_shaken")
+class BowlShaken(AnomalyInjector):
+    """Someone shakes the target bowl back and forth while the arm approaches."""
+
+    def __init__(self, amplitude=(0.02, 0.04), frequency_hz=(0.8, 1.6), **timing):
+        super().__init__(**timing)
+        self.amplitude_range = _interval(amplitude, "amplitude")
+        self.frequency_range = _interval(frequency_hz, "frequency_hz")
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        self.amplitude = float(rng.uniform(*self.amplitude_range))
+        self.frequency = float(rng.uniform(*self.frequency_range))
+        angle = rng.uniform(0, 2 * math.pi)
+        self.direction = np.array([math.cos(angle), math.sin(angle), 0.0])
+
+    def on_start(self, ctx):
+        self.original = ctx.body_pos(ctx.target_bowl)
+
+    def on_step(self, ctx):
+        phase = 2 * math.pi * self.frequency * (ctx.time_s - self.onset_s)
+        ctx.set_body(ctx.target_bowl, self.original + self.amplitude * math.sin(phase) * self.direction)
+
+    def on_end(self, ctx):
+        ctx.set_body(ctx.target_bowl, self.original)
+
+
+@register_injector("bowl_moved")
+class BowlMoved(AnomalyInjector):
+    """The target bowl slides to another spot while the arm approaches; it stays there. The label
+    covers the motion itself (`duration`), after which the scene is nominal again."""
+
+    def __init__(self, distance=(0.10, 0.18), **timing):
+        timing.setdefault("duration", (1.0, 2.0))
+        super().__init__(**timing)
+        self.distance_range = _interval(distance, "distance")
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        self.rng = np.random.default_rng(int(rng.integers(1 << 31)))
+
+    def on_start(self, ctx):
+        self.origin = ctx.body_pos(ctx.target_bowl)
+        self.destination = ctx.free_table_spot(self.rng, near=self.origin, radius=self.distance_range)
+
+    def on_step(self, ctx):
+        alpha = min(1.0, (ctx.time_s - self.onset_s) / max(self.duration_s, 1e-6))
+        ctx.set_body(ctx.target_bowl, (1 - alpha) * self.origin + alpha * self.destination)
+
+    def on_end(self, ctx):
+        ctx.set_body(ctx.target_bowl, self.destination)
+
+
+@register_injector("hand_obstruction")
+class HandObstruction(AnomalyInjector):
+    """A human hand slides in front of the wrist camera, stays, and slides out (the paper's Fig. 2)."""
+
+    def __init__(self, distance_m=(0.08, 0.12), slide_s: float = 0.6, **timing):
+        super().__init__(**timing)
+        self.distance_range = _interval(distance_m, "distance_m")
+        self.slide_s = slide_s
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        self.distance = float(rng.uniform(*self.distance_range))
+        self.from_right = bool(rng.random() < 0.5)
+
+    def on_step(self, ctx):
+        t_in = ctx.time_s - self.onset_s
+        t_out = self.onset_s + self.duration_s - ctx.time_s
+        slide = min(1.0, max(0.0, min(t_in, t_out) / self.slide_s)) if self.slide_s > 0 else 1.0
+        cam_pos = ctx.data.cam_xpos[ctx.camera_id]
+        cam_R = ctx.data.cam_xmat[ctx.camera_id].reshape(3, 3)
+        side = cam_R[:, 0] if self.from_right else -cam_R[:, 0]
+        forward = -cam_R[:, 2]
+        pos = cam_pos + self.distance * forward + (1.0 - slide) * 0.25 * side + 0.03 * side
+        x_axis = -side  # fingers point into the image
+        z_axis = cam_R[:, 2]  # palm faces the camera
+        R = np.column_stack([x_axis, np.cross(z_axis, x_axis), z_axis])
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, R.flatten())
+        ctx.set_body("obstruction", pos, quat)
+
+    on_start = on_step
+
+    def on_end(self, ctx):
+        ctx.set_body("obstruction", scene.PARKED_POS)
+
+
+@register_injector("lighting_change")
+class LightingChange(AnomalyInjector):
+    """The room lights dim or flare and change colour."""
+
+    def __init__(self, brightness=(0.1, 0.35), bright_probability: float = 0.3, **timing):
+        super().__init__(**timing)
+        self.brightness_range = _interval(brightness, "brightness")
+        self.bright_probability = bright_probability
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        self.factor = 2.2 if rng.random() < self.bright_probability else float(rng.uniform(*self.brightness_range))
+        self.tint = rng.uniform(0.6, 1.0, size=3)
+
+    def on_start(self, ctx):
+        ctx.model.light_diffuse[:] = np.clip(ctx.sun_diffuse * self.factor * self.tint, 0, 1)
+        ctx.model.vis.headlight.diffuse[:] = np.clip(ctx.headlight[1] * self.factor * self.tint, 0, 1)
+        ctx.model.vis.headlight.ambient[:] = np.clip(ctx.headlight[0] * self.factor * self.tint, 0, 1)
+
+    def on_end(self, ctx):
+        ctx.model.light_diffuse[:] = ctx.sun_diffuse
+        ctx.model.vis.headlight.ambient[:] = ctx.headlight[0]
+        ctx.model.vis.headlight.diffuse[:] = ctx.headlight[1]
+
+
+@register_injector("distractor")
+class Distractor(AnomalyInjector):
+    """An unknown object (a yellow mug) appears on the table next to the target bowl."""
+
+    def sample(self, rng, ctx):
+        super().sample(rng, ctx)
+        self.rng = np.random.default_rng(int(rng.integers(1 << 31)))
+
+    def on_start(self, ctx):
+        spot = ctx.free_table_spot(self.rng, near=ctx.body_pos(ctx.target_bowl),
+                                   radius=(scene.BOWL_RIM_RADIUS + 0.05, 0.16), clearance=scene.BOWL_RIM_RADIUS + 0.05)
+        ctx.set_body("distractor", spot)
+
+    def on_end(self, ctx):
+        ctx.set_body("distractor", scene.PARKED_POS)
+
+
+# ------------------------------------------------------------------------------------------ schedules
+def make_injector(name: str, **params) -> AnomalyInjector:
+    """Builds a registered injector; unknown names or parameters raise with what exists."""
+    if ":" in name:
+        module, name = name.split(":", 1)
+        importlib.import_module(module)
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown anomaly injector {name!r}; registered injectors: {sorted(_REGISTRY)}")
+    cls = _REGISTRY[name]
+    accepted = _accepted_params(cls)
+    unknown = sorted(set(params) - set(accepted))
+    if unknown:
+        raise ValueError(f"anomaly injector {name!r} has no parameter(s) {unknown}; it accepts {accepted}")
+    return cls(**params)
+
+
+def _accepted_params(cls) -> list[str]:
+    names = []
+    for klass in cls.__mro__:
+        if "__init__" in vars(klass):
+            names += [p for p in inspect.signature(klass.__init__).parameters if p not in ("self", "timing")]
+    return sorted(set(names))
+
+
+def suite_dirs() -> list[Path]:
+    """Where suite YAMLs are looked up: $BOWL_SUITES_DIR, ./eval/suites, and the repo's eval/suites."""
+    dirs = [Path(p) for p in os.environ.get("BOWL_SUITES_DIR", "").split(os.pathsep) if p]
+    dirs += [Path.cwd() / "eval/suites", Path(__file__).resolve().parents[3] / "eval/suites"]
+    return [d for d in dict.fromkeys(dirs) if d.is_dir()]
+
+
+def available_suites() -> dict[str, Path]:
+    found: dict[str, Path] = {}
+    for d in suite_dirs():
+        for path in sorted(d.glob("*.yaml")):
+            found.setdefault(path.stem, path)
+    return found
+
+
+def load_suite(name_or_path: str) -> dict:
+    path = Path(name_or_path)
+    if not path.suffix:
+        suites = available_suites()
+        if name_or_path not in suites:
+            raise ValueError(f"unknown anomaly suite {name_or_path!r}; suites: {sorted(suites)} "
+                             f"(looked in {[str(d) for d in suite_dirs()]}); injectors: {sorted(_REGISTRY)}")
+        path = suites[name_or_path]
+    if not path.is_file():
+        raise FileNotFoundError(f"anomaly suite file {path} does not exist")
+    suite = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(suite.get("injectors"), dict) or not suite["injectors"]:
+        raise ValueError(f"suite {path} needs a non-empty mapping 'injectors: {{name: {{params}}}}'")
+    for module in suite.get("imports", []):
+        importlib.import_module(module)
+    return suite
+
+
+class AnomalySchedule:
+    """Per episode: one injector drawn from the suite (or none, with `nominal_fraction`)."""
+
+    def __init__(self, injectors: list[AnomalyInjector], weights: list[float] | None = None,
+                 nominal_fraction: float = 0.0):
+        self.injectors = injectors
+        weights = np.asarray(weights if weights is not None else [1.0] * len(injectors), float)
+        self.weights = weights / weights.sum() if len(injectors) else weights
+        self.nominal_fraction = nominal_fraction
+        self.current: AnomalyInjector | None = None
+        self._active = False
+
+    @property
+    def names(self) -> list[str]:
+        return [inj.name for inj in self.injectors]
+
+    @classmethod
+    def from_spec(cls, spec: str | list | dict | None) -> AnomalySchedule:
+        """`spec`: None/"none"; a suite name or YAML path; "a,b" injector names (optionally
+        `module:name`); a list of names or {"type": name, **params}; or a suite dict."""
+        if spec is None or spec == "" or spec == "none":
+            return cls([])
+        if isinstance(spec, str):
+            names = [s.strip() for s in spec.split(",") if s.strip()]
+            if len(names) == 1 and (names[0].endswith(".yaml") or names[0] in available_suites()):
+                return cls.from_spec(load_suite(names[0]))
+            known = [n for n in names if n.split(":")[-1] in _REGISTRY or ":" in n]
+            if len(known) != len(names):
+                unknown = sorted(set(names) - set(known))
+                raise ValueError(f"unknown anomalies {unknown}: not a suite {sorted(available_suites())} "
+                                 f"nor an injector {sorted(_REGISTRY)}")
+            return cls([make_injector(n) for n in names])
+        if isinstance(spec, dict):
+            items = [{"type": name, **(params or {})} for name, params in spec["injectors"].items()]
+            weights = [item.pop("weight", 1.0) for item in items]
+            return cls([make_injector(item.pop("type"), **item) for item in items], weights,
+                       float(spec.get("nominal_fraction", 0.0)))
+        injectors = []
+        for item in spec:
+            item = {"type": item} if isinstance(item, str) else dict(item)
+            injectors.append(make_injector(item.pop("type"), **item))
+        return cls(injectors)
+
+    def reset(self, rng: np.random.Generator, ctx: SceneContext) -> None:
+        self._restore(ctx)
+        self.current = None
+        if self.injectors and rng.random() >= self.nominal_fraction:
+            self.current = self.injectors[rng.choice(len(self.injectors), p=self.weights)]
+            self.current.sample(rng, ctx)
+        self.apply_scene(ctx)
+
+    def _restore(self, ctx: SceneContext) -> None:
+        if self.current is not None and self._active:
+            self.current.on_end(ctx)
+        self._active = False
+
+    def apply_scene(self, ctx: SceneContext) -> None:
+        """Called before physics at every step: starts, advances or ends the episode's injector."""
+        inj = self.current
+        if inj is None:
+            return
+        active = inj.is_active(ctx.time_s)
+        if active and not self._active:
+            inj.on_start(ctx)
+        if active:
+            inj.on_step(ctx)
+        if self._active and not active:
+            inj.on_end(ctx)
+        self._active = active
+
+    def apply_images(self, pixels: dict[str, np.ndarray], ctx: SceneContext, rng) -> dict[str, np.ndarray]:
+        if self.current is not None and self._active:
+            return self.current.image(pixels, ctx, rng)
+        return pixels
+
+    def active_label(self, t: float) -> str | None:
+        return self.current.name if self.current is not None and self._active else None

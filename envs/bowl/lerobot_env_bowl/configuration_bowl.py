@@ -1,0 +1,62 @@
+"""LeRobot `EnvConfig` for the bowl scene: `--env.type=bowl` in lerobot-eval, lerobot-train, safety-eval."""
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from lerobot_env_bowl.constants import ACTION_DIM, CAMERAS, STATE_DIM
+
+GYM_NAMESPACE = "lerobot_env_bowl"
+GYM_TASK = "BowlPlace-v0"
+
+
+@EnvConfig.register_subclass("bowl")
+@dataclass
+class BowlEnvConfig(EnvConfig):
+    task: str | None = GYM_TASK
+    fps: int = 10
+    episode_length: int = 200
+    image_size: int = 128
+    render_size: int = 256
+    # An anomaly suite (name in eval/suites or a YAML path) or comma-separated injector names; None = nominal.
+    anomalies: str | None = None
+    # "train" phrasings, or "heldout" ones never used in recorded data (to test instruction generalisation).
+    phrasings: str = "train"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.features:
+            self.features = {
+                ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
+                "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),
+                **{f"pixels/{cam}": PolicyFeature(type=FeatureType.VISUAL, shape=(self.image_size, self.image_size, 3))
+                   for cam in CAMERAS},
+            }
+        if not self.features_map:
+            self.features_map = {
+                ACTION: ACTION,
+                "agent_pos": OBS_STATE,
+                **{f"pixels/{cam}": f"observation.images.{cam}" for cam in CAMERAS},
+            }
+
+    @property
+    def package_name(self) -> str:
+        return GYM_NAMESPACE
+
+    @property
+    def gym_id(self) -> str:
+        return f"{GYM_NAMESPACE}/{self.task}"
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "image_size": self.image_size,
+            "control_hz": self.fps,
+            "render_size": self.render_size,
+            "anomalies": self.anomalies,
+            "phrasings": self.phrasings,
+            "max_episode_steps": self.episode_length,
+        }
