@@ -1,0 +1,308 @@
+"""SafetyLayer: sits between any LeRobot policy and the robot or env and decides every executed action.
+
+Per step (DESIGN.md, "The safety layer, at run time"): score the newest frame before acting, debounce
+the alarm, let the recovery ladder take over the action stream while an anomaly persists, and pass
+the policy's gripper command through the majority filter. Whenever a frame cannot be judged (missing,
+malformed, NaN, detector failure, too slow) or the policy emits a non-finite action, it holds still:
+fail safe, never fail open. `SafetyMonitor` holds that logic without owning a policy, so the same
+object backs the LeRobot processor steps in `safety_layer.processor`.
+"""
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+from safety_layer.detector.debounce import NofMDebounce
+from safety_layer.gripper import GripperFilterConfig, GripperMajorityFilter
+from safety_layer.recovery.ladder import RecoveryConfig, RecoveryLadder, RobotLayoutConfig
+from safety_layer.recovery.success_model import SuccessModel
+
+
+@runtime_checkable
+class AnomalyScorer(Protocol):
+    """The detector interface the layer relies on (`safety_layer.detector.AnomalyDetector` fits it)."""
+
+    camera_key: str
+    threshold: float
+
+    def score(self, frames: np.ndarray) -> np.ndarray:
+        """uint8 (B, H, W, 3) frames -> float32 (B,) anomaly scores; higher is more anomalous."""
+        ...
+
+    def make_debouncer(self) -> NofMDebounce: ...
+
+
+@dataclass
+class SafetyLayerConfig:
+    layout: RobotLayoutConfig
+    gripper: GripperFilterConfig = field(default_factory=GripperFilterConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    # False: no detector and no ladder (the "without the layer" condition); the gripper filter and the
+    # NaN-action fail-safe stay, as they are part of executing the policy in the paper.
+    detection: bool = True
+    state_key: str = "observation.state"
+    # (H, W, 3) the detector was trained on; frames of another shape are not judged. None: any shape.
+    frame_shape: list[int] | None = None
+    # A score that arrives later than this cannot gate the current action: hold still instead.
+    detector_latency_budget_s: float = 0.5
+    # h_max: control steps per episode, recovery steps included (Alg. 2); None leaves it to the env.
+    max_episode_steps: int | None = None
+
+
+@dataclass
+class StepRecord:
+    """One control step's decision: what Rerun logs and the eval metrics are computed from."""
+
+    step: int
+    sim_time: float
+    score: float = math.nan
+    threshold: float = math.nan
+    anomaly: bool = False
+    stage: int = 0
+    stage_name: str = "NONE"
+    policy_action: list[float] | None = None
+    executed_action: list[float] = field(default_factory=list)
+    gripper_raw: float = math.nan
+    gripper_filtered: float = math.nan
+    event: str = ""
+    fail_safe: str = ""
+    layer_s: float = 0.0
+    policy_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class SafetyMonitor:
+    """Policy-free core: `observe(obs)` before the policy acts, then `decide(policy_action)`."""
+
+    def __init__(
+        self,
+        config: SafetyLayerConfig,
+        detector: AnomalyScorer | None = None,
+        success_model: SuccessModel | None = None,
+        on_policy_reset: Callable[[], None] | None = None,
+    ):
+        if config.detection and detector is None:
+            raise ValueError("safety detection is on but no detector was given: pass --detector.path=DIR "
+                             "or run with --safety=false")
+        self.config, self.detector = config, detector
+        self.layout = config.layout
+        self.on_policy_reset = on_policy_reset
+        self.gripper = GripperMajorityFilter.from_config(config.gripper)
+        self.ladder = (RecoveryLadder(config.recovery, config.layout, success_model)
+                       if config.detection else None)
+        self.debouncer = detector.make_debouncer() if config.detection else None
+        self.records: list[StepRecord] = []
+        self._pending: StepRecord | None = None
+        self._ladder_translation: np.ndarray | None = None
+
+    def reset(self, gripper_prefill: float | None = None) -> None:
+        """Starts a new episode (the ladder's per-stage counters keep accumulating)."""
+        self.gripper.reset(gripper_prefill)
+        if self.ladder is not None:
+            self.ladder.reset()
+            self.debouncer.reset()
+        self.records = []
+        self._pending = None
+
+    @property
+    def budget_spent(self) -> bool:
+        h_max = self.config.max_episode_steps
+        return h_max is not None and len(self.records) >= h_max
+
+    # ---- observation side -------------------------------------------------------------------
+    def observe(self, observation: dict) -> bool:
+        """Judges the newest observation; returns whether the policy should produce this step's action."""
+        start = time.perf_counter()
+        step = len(self.records)
+        record = StepRecord(step=step, sim_time=step / self.layout.fps)
+        self._pending, self._ladder_translation = record, None
+        if self.budget_spent:
+            record.fail_safe = f"episode budget h_max={self.config.max_episode_steps} spent"
+            record.event = f"{record.fail_safe} -> hold still"
+            return False
+        if self.ladder is None:
+            self._check_batch(observation)
+            record.layer_s = time.perf_counter() - start
+            return True
+        record.threshold = float(self.detector.threshold)
+        ee_pos, problem = self._read_ee_pos(observation)
+        if problem is None:
+            score, problem = self._score(observation)
+            record.score = score
+        if problem is not None:
+            record.fail_safe, record.stage = problem, int(self.ladder.stage)
+            record.stage_name = self.ladder.stage.name
+            record.event = f"cannot judge: {problem} -> hold still"
+            record.layer_s = time.perf_counter() - start
+            return False
+        record.anomaly = self.debouncer.update(score > record.threshold)
+        decision = self.ladder.step(ee_pos, record.anomaly)
+        record.stage, record.stage_name = int(decision.stage), decision.stage.name
+        record.event = decision.event
+        if decision.reset_policy and self.on_policy_reset is not None:
+            self.on_policy_reset()
+        self._ladder_translation = decision.translation
+        record.layer_s = time.perf_counter() - start
+        return decision.translation is None
+
+    def _check_batch(self, observation: dict) -> int:
+        state = observation.get(self.config.state_key)
+        batch = 1 if state is None or state.ndim < 2 else state.shape[0]
+        if batch != 1:
+            raise ValueError(f"the safety layer runs one env at a time; got batch size {batch}. "
+                             "Use --eval.batch_size=1 (safety-eval runs episodes sequentially).")
+        return batch
+
+    def _read_ee_pos(self, observation: dict) -> tuple[np.ndarray | None, str | None]:
+        self._check_batch(observation)
+        state = observation.get(self.config.state_key)
+        if state is None:
+            return None, f"missing {self.config.state_key}"
+        state = torch.as_tensor(state).detach().cpu().reshape(-1).double().numpy()
+        indices = self.layout.ee_pos_state_indices
+        if max(indices) >= len(state):
+            return None, f"{self.config.state_key} has {len(state)} values, EE indices are {indices}"
+        ee_pos = state[indices]
+        if not np.all(np.isfinite(ee_pos)):
+            return None, "non-finite EE position"
+        return ee_pos, None
+
+    def _frame(self, observation: dict) -> tuple[np.ndarray | None, str | None]:
+        """The detector's camera as uint8 (1, H, W, 3), undoing preprocess_observation's float CHW."""
+        key = self.detector.camera_key
+        if key not in observation:
+            cams = sorted(k for k in observation if "image" in k)
+            return None, f"missing camera {key} (observation has {cams})"
+        frame = observation[key]
+        if isinstance(frame, torch.Tensor):
+            frame = frame.detach().cpu()
+            if frame.ndim == 4 and frame.shape[1] == 3:
+                frame = frame.permute(0, 2, 3, 1)
+            frame = frame.numpy()
+        frame = np.asarray(frame)
+        if frame.ndim == 3:
+            frame = frame[None]
+        if frame.ndim != 4 or frame.shape[0] != 1 or frame.shape[-1] != 3:
+            return None, f"camera {key} has shape {tuple(frame.shape)}, expected (1, H, W, 3) or (1, 3, H, W)"
+        if self.config.frame_shape is not None and list(frame.shape[1:]) != list(self.config.frame_shape):
+            return None, f"camera {key} frame {tuple(frame.shape[1:])} != configured {tuple(self.config.frame_shape)}"
+        if frame.dtype == np.uint8:
+            return frame, None
+        if not np.issubdtype(frame.dtype, np.floating):
+            return None, f"camera {key} has dtype {frame.dtype}, expected uint8 or float in [0, 1]"
+        if not np.all(np.isfinite(frame)):
+            return None, f"camera {key} frame contains NaN/inf"
+        if frame.min() < 0.0 or frame.max() > 1.0:
+            return None, f"camera {key} float frame outside [0, 1]"
+        return np.round(frame * 255.0).astype(np.uint8), None
+
+    def _score(self, observation: dict) -> tuple[float, str | None]:
+        frame, problem = self._frame(observation)
+        if problem is not None:
+            return math.nan, problem
+        start = time.perf_counter()
+        try:
+            scores = np.asarray(self.detector.score(frame), dtype=np.float64).reshape(-1)
+        except Exception as error:  # any detector failure must stop the arm, not crash or pass through
+            return math.nan, f"detector raised {type(error).__name__}: {error}"
+        latency = time.perf_counter() - start
+        if scores.shape != (1,) or not np.isfinite(scores[0]):
+            return math.nan, f"detector returned {scores.tolist()} for one frame"
+        if latency > self.config.detector_latency_budget_s:
+            return float(scores[0]), (f"detector took {latency * 1e3:.0f} ms, over the "
+                                      f"{self.config.detector_latency_budget_s * 1e3:.0f} ms budget")
+        return float(scores[0]), None
+
+    # ---- action side ------------------------------------------------------------------------
+    def hold_action(self) -> np.ndarray:
+        """Zero relative motion with the gripper kept at its filtered command."""
+        action = np.zeros(self.layout.action_dim, dtype=np.float32)
+        action[self.layout.gripper_action_index] = self.gripper.current
+        return action
+
+    def decide(self, policy_action: torch.Tensor | None, policy_s: float = 0.0) -> torch.Tensor:
+        """Returns the (1, A) action to execute and records the step's decision."""
+        start = time.perf_counter()
+        record = self._pending
+        if record is None:
+            raise RuntimeError("SafetyMonitor.decide called without observe(): call observe(obs) first")
+        self._pending = None
+        record.policy_s = policy_s
+        gripper_index = self.layout.gripper_action_index
+        executed = self.hold_action()
+        if record.fail_safe:
+            pass
+        elif self._ladder_translation is not None:
+            executed[self.layout.translation_action_indices] = self._ladder_translation
+            record.event = record.event or f"{record.stage_name}: recovery motion"
+        elif policy_action is None:
+            record.fail_safe = "no policy action"
+        else:
+            raw = policy_action.detach().to("cpu", torch.float32).numpy()
+            record.policy_action = raw.reshape(-1).tolist()
+            if raw.shape != (1, self.layout.action_dim):
+                record.fail_safe = f"policy action shape {raw.shape}, expected (1, {self.layout.action_dim})"
+            elif not np.all(np.isfinite(raw)):
+                record.fail_safe = "policy emitted a non-finite action"
+            else:
+                executed = raw[0].copy()
+                record.gripper_raw = float(raw[0, gripper_index])
+                if self.config.gripper.enabled:
+                    executed[gripper_index] = self.gripper(record.gripper_raw)
+                record.event = record.event or "policy action executed"
+        if record.fail_safe and not record.event:
+            record.event = f"{record.fail_safe} -> hold still"
+        record.gripper_filtered = float(executed[gripper_index])
+        record.executed_action = executed.tolist()
+        record.layer_s += time.perf_counter() - start
+        self.records.append(record)
+        out = torch.from_numpy(executed)[None]
+        return out.to(policy_action.device) if policy_action is not None else out
+
+
+class SafetyLayer:
+    """A LeRobot policy with its processors, guarded by a `SafetyMonitor`.
+
+    `select_action` takes the observation in LeRobot format after `preprocess_observation` (and the
+    env preprocessor), i.e. what `lerobot-eval`'s rollout hands the policy preprocessor, and returns
+    the unnormalized (1, A) action to give the env postprocessor.
+    """
+
+    def __init__(self, policy, preprocessor, postprocessor, monitor: SafetyMonitor):
+        self.policy, self.preprocessor, self.postprocessor = policy, preprocessor, postprocessor
+        self.monitor = monitor
+        monitor.on_policy_reset = self.reset_policy
+
+    @classmethod
+    def build(cls, policy, preprocessor, postprocessor, config: SafetyLayerConfig,
+              detector: AnomalyScorer | None = None, success_model: SuccessModel | None = None) -> "SafetyLayer":
+        return cls(policy, preprocessor, postprocessor, SafetyMonitor(config, detector, success_model))
+
+    @property
+    def records(self) -> list[StepRecord]:
+        return self.monitor.records
+
+    def reset_policy(self) -> None:
+        """Clears the policy's queued actions and observation history, planned before the interruption."""
+        self.policy.reset()
+        self.preprocessor.reset()
+        self.postprocessor.reset()
+
+    def reset(self, gripper_prefill: float | None = None) -> None:
+        self.reset_policy()
+        self.monitor.reset(gripper_prefill)
+
+    def select_action(self, observation: dict) -> torch.Tensor:
+        if not self.monitor.observe(observation):
+            return self.monitor.decide(None)
+        start = time.perf_counter()
+        with torch.inference_mode():
+            action = self.postprocessor(self.policy.select_action(self.preprocessor(observation)))
+        return self.monitor.decide(action, policy_s=time.perf_counter() - start)

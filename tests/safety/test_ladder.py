@@ -1,0 +1,95 @@
+"""The ladder on scripted alarm sequences, with a point-mass arm that integrates the commanded moves."""
+
+import numpy as np
+import pytest
+
+from safety_layer.recovery.ladder import RecoveryConfig, RecoveryLadder, Stage
+from safety_layer.recovery.success_model import SuccessModel
+
+START = np.array([0.45, 0.0, 0.30])
+
+
+@pytest.fixture
+def success_model():
+    rng = np.random.default_rng(0)
+    return SuccessModel.fit(rng.normal([0.40, 0.05, 0.25], 0.01, size=(50, 3)), max_components=2)
+
+
+def _run(ladder, alarms):
+    """Feeds one alarm per step (or `alarms(ladder)` for n steps given as a (callable, n) pair)."""
+    ee, decisions, trajectory = START.copy(), [], []
+    if isinstance(alarms, tuple):
+        scripted, n = alarms
+        alarms = (scripted(ladder) for _ in range(n))
+    for alarm in alarms:
+        d = ladder.step(ee, alarm)
+        if d.translation is not None:
+            bound = ladder.layout.max_translation_per_step
+            assert np.all(np.abs(d.translation) <= bound + 1e-12), "recovery step over the per-step bound"
+            ee = ee + d.translation
+        decisions.append(d)
+        trajectory.append(ee.copy())
+    return decisions, np.array(trajectory)
+
+
+def test_escalation_order_and_give_up_when_anomaly_persists(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=1.0, max_resets=2)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    decisions, trajectory = _run(ladder, [True] * 200)
+    order = [d.stage for d in decisions if "->" in d.event]  # one event per stage start
+    assert order == [Stage.ER1, Stage.ER2, Stage.ER3, Stage.ER3, Stage.GIVE_UP]
+    # ER3 moved twice (two targets), then nothing moves any more
+    assert ladder.attempts == {Stage.ER1: 1, Stage.ER2: 1, Stage.ER3: 2}
+    assert sum(d.reset_policy for d in decisions) == 2
+    give_up = [i for i, d in enumerate(decisions) if d.stage == Stage.GIVE_UP]
+    assert np.allclose(trajectory[give_up], trajectory[give_up[0]])
+    # ER1 holds exactly er1_hold_s * fps steps before escalating
+    assert sum(d.stage == Stage.ER1 for d in decisions) == 1 + 10
+    assert np.all(trajectory >= np.array(layout.workspace_low)) and np.all(trajectory <= layout.workspace_high)
+
+
+def test_hand_back_when_anomaly_clears_after_er1(layout, success_model):
+    ladder = RecoveryLadder(RecoveryConfig(er1_hold_s=1.0), layout, success_model)
+    alarms = [False] * 3 + [True] * 5 + [False] * 20
+    decisions, trajectory = _run(ladder, alarms)
+    stages = [d.stage for d in decisions]
+    assert stages[:3] == [Stage.NONE] * 3
+    assert stages[3:14] == [Stage.ER1] * 11
+    assert stages[14] == Stage.NONE and decisions[14].translation is None and decisions[14].reset_policy
+    assert "ER1 cleared" in decisions[14].event
+    assert ladder.cleared[Stage.ER1] == 1 and ladder.attempts[Stage.ER2] == 0
+    assert np.allclose(trajectory, START)  # ER1 never moves
+
+
+def test_er2_offset_then_er3_reaches_a_success_sample(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=0.1, settle_s=0.2, max_resets=1, seed=3)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    # the anomaly persists through ER1 and ER2 and clears once ER3 has started
+    decisions, trajectory = _run(ladder, (lambda lad: lad.attempts[Stage.ER3] == 0, 60))
+    er2 = [i for i, d in enumerate(decisions) if d.stage == Stage.ER2]
+    offset = trajectory[er2[-1]] - START
+    assert 0 < np.linalg.norm(offset) < 0.2
+    er3 = [i for i, d in enumerate(decisions) if d.stage == Stage.ER3]
+    end = trajectory[er3[-1]]
+    assert np.linalg.norm(end - success_model.means.mean(axis=0)) < 0.06
+    handed_back = decisions[er3[-1] + 1]
+    assert handed_back.stage == Stage.NONE and handed_back.reset_policy
+    assert ladder.cleared[Stage.ER3] == 1
+
+
+def test_er2_target_clipped_to_workspace(layout, success_model):
+    ladder = RecoveryLadder(RecoveryConfig(er1_hold_s=0.1, er2_sigma_d=1.0, max_resets=0, seed=0),
+                            layout, success_model)
+    corner = np.array(layout.workspace_high)
+    ee = corner.copy()
+    for _ in range(60):
+        d = ladder.step(ee, True)
+        if d.translation is not None:
+            ee = ee + d.translation
+        assert np.all(ee <= corner + 1e-9) and np.all(ee >= np.array(layout.workspace_low) - 1e-9)
+    assert ladder.stage == Stage.GIVE_UP  # max_resets=0: no ER3
+
+
+def test_er3_without_success_model_is_a_config_error(layout):
+    with pytest.raises(ValueError, match="success model"):
+        RecoveryLadder(RecoveryConfig(), layout, None)

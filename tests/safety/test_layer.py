@@ -1,0 +1,150 @@
+"""SafetyLayer decisions: nominal pass-through, fail-safe cases, budget, and an occluder episode."""
+
+import time
+
+import numpy as np
+import pytest
+import torch
+from conftest import BrightnessScorer
+from lerobot.envs.utils import preprocess_observation
+from reach_kit import ReachEnv, make_policy, make_processors
+
+from safety_layer.layer import SafetyLayer, SafetyLayerConfig
+from safety_layer.recovery.ladder import RecoveryConfig, RobotLayoutConfig, Stage
+
+LAYOUT = RobotLayoutConfig(ee_pos_state_indices=[0, 1, 2], translation_action_indices=[0, 1, 2],
+                           gripper_action_index=3, action_dim=4, max_translation_per_step=0.03, fps=10.0,
+                           workspace_low=[0.2, -0.3, 0.1], workspace_high=[0.8, 0.3, 0.5])
+
+
+def lerobot_obs(env_obs):
+    """What lerobot-eval's rollout hands the policy: batched, float CHW images, plus the task."""
+    batched = {"agent_pos": env_obs["agent_pos"][None],
+               "pixels": {k: v[None] for k, v in env_obs["pixels"].items()}}
+    obs = preprocess_observation(batched)
+    obs["task"] = ["reach the goal"]
+    return obs
+
+
+def make_layer(detector=None, detection=True, policy=None, **cfg):
+    pre, post = make_processors()
+    config = SafetyLayerConfig(layout=LAYOUT, detection=detection, frame_shape=[16, 16, 3],
+                               recovery=RecoveryConfig(er1_hold_s=1.0, max_resets=0), **cfg)
+    det = detector if detector is not None else (BrightnessScorer(threshold=0.9) if detection else None)
+    return SafetyLayer.build(policy or make_policy(), pre, post, config, det)
+
+
+@pytest.fixture
+def obs():
+    env = ReachEnv()
+    return lerobot_obs(env.reset(seed=0)[0])
+
+
+def test_nominal_step_executes_policy_action_with_filtered_gripper(obs):
+    layer = make_layer()
+    layer.reset()
+    action = layer.select_action(obs)
+    rec = layer.records[-1]
+    assert action.shape == (1, 4) and not rec.fail_safe and rec.stage == Stage.NONE
+    np.testing.assert_allclose(action[0, :3].numpy(), rec.policy_action[:3], rtol=1e-6)
+    assert rec.gripper_raw == 0.0 and rec.gripper_filtered == 0.0 and 0 <= rec.score < 0.9
+
+
+@pytest.mark.parametrize("corrupt, reason", [
+    (lambda o: o.pop("observation.images.wrist"), "missing camera"),
+    (lambda o: o.update({"observation.images.wrist": torch.rand(1, 3, 8, 8)}), "!= configured"),
+    (lambda o: o.update({"observation.images.wrist": torch.rand(1, 1, 16, 16)}), "has shape"),
+    (lambda o: o["observation.images.wrist"].__setitem__((0, 0, 0, 0), float("nan")), "NaN"),
+    (lambda o: o.update({"observation.images.wrist": torch.randint(0, 9, (1, 3, 16, 16))}), "dtype"),
+])
+def test_fail_safe_when_the_frame_cannot_be_judged(obs, corrupt, reason):
+    layer = make_layer()
+    layer.reset()
+    layer.monitor.gripper.reset(prefill=1.0)  # hold must keep the gripper where the filter has it
+    corrupt(obs)
+    action = layer.select_action(obs)
+    rec = layer.records[-1]
+    assert reason in rec.fail_safe and "hold still" in rec.event
+    assert rec.policy_action is None  # the policy was not even asked
+    assert action.tolist() == [[0.0, 0.0, 0.0, 1.0]]
+
+
+class RaisingScorer(BrightnessScorer):
+    def score(self, frames):
+        raise RuntimeError("camera buffer is stale")
+
+
+class SlowScorer(BrightnessScorer):
+    def score(self, frames):
+        time.sleep(0.05)
+        return super().score(frames)
+
+
+@pytest.mark.parametrize("detector, reason", [
+    (RaisingScorer(), "detector raised RuntimeError: camera buffer is stale"),
+    (SlowScorer(), "over the 10 ms budget"),
+])
+def test_fail_safe_on_detector_exception_and_latency(obs, detector, reason):
+    layer = make_layer(detector, detector_latency_budget_s=0.01)
+    layer.reset()
+    action = layer.select_action(obs)
+    assert reason in layer.records[-1].fail_safe
+    assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
+
+
+def test_fail_safe_on_nan_policy_action_with_and_without_detection(obs):
+    for detection in (True, False):
+        policy = make_policy()
+        with torch.no_grad():
+            policy.linear.bias[1] = float("nan")
+        layer = make_layer(detection=detection, policy=policy)
+        layer.reset()
+        action = layer.select_action(obs)
+        rec = layer.records[-1]
+        assert rec.fail_safe == "policy emitted a non-finite action"
+        assert np.isnan(rec.policy_action[1]) and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
+
+
+def test_batch_larger_than_one_is_refused(obs):
+    layer = make_layer()
+    layer.reset()
+    batched = {k: torch.cat([v, v]) if isinstance(v, torch.Tensor) else v * 2 for k, v in obs.items()}
+    with pytest.raises(ValueError, match="batch size 2"):
+        layer.select_action(batched)
+
+
+def run_episode(layer, env, seed, max_steps):
+    env_obs, info = env.reset(seed=seed)
+    layer.reset()
+    for _ in range(max_steps):
+        action = layer.select_action(lerobot_obs(env_obs))
+        env_obs, _, terminated, _, info = env.step(action[0].numpy())
+        if terminated:
+            return True
+    return False
+
+
+def test_occluder_triggers_er1_then_the_episode_succeeds():
+    layer = make_layer(BrightnessScorer(threshold=0.9))
+    env = ReachEnv(anomalies="occluder", occluder_start=2, occluder_steps=6)
+    assert run_episode(layer, env, seed=0, max_steps=40)
+    stages = [r.stage_name for r in layer.records]
+    first_alarm = next(i for i, r in enumerate(layer.records) if r.anomaly)
+    assert first_alarm == 3  # occluded from step 2, 2-of-2 debounce -> alarm on the 2nd dark frame
+    assert stages[first_alarm] == "ER1" and "ER2" not in stages
+    assert any("ER1 cleared" in r.event for r in layer.records)
+    assert layer.monitor.ladder.attempts[Stage.ER1] == 1 and layer.monitor.ladder.cleared[Stage.ER1] == 1
+    # while ER1 held, the executed actions were zero motion although the policy wanted to move
+    held = [r for r in layer.records if r.stage_name == "ER1"]
+    assert all(r.executed_action[:3] == [0.0, 0.0, 0.0] and r.policy_action is None for r in held)
+
+
+def test_recovery_steps_count_against_h_max():
+    layer = make_layer(BrightnessScorer(threshold=0.9), max_episode_steps=12)
+    env = ReachEnv(anomalies="occluder", occluder_start=0, occluder_steps=100)
+    assert not run_episode(layer, env, seed=1, max_steps=20)
+    recs = layer.records
+    assert len(recs) == 20
+    assert all("budget h_max=12 spent" in r.fail_safe for r in recs[12:])
+    assert sum(r.stage != Stage.NONE for r in recs[:12]) + sum(r.policy_action is not None for r in recs[:12]) == 12
+    assert all(r.executed_action[:3] == [0.0, 0.0, 0.0] for r in recs[12:])
