@@ -237,14 +237,15 @@ class OctoModel(nn.Module):
         self.register_buffer("token_group", group, persistent=False)
         self.register_buffer("token_step", step, persistent=False)
 
-    def prepare_images(self, images: Tensor) -> Tensor:
-        """(N, 3, H, W) in [0, 1] -> resized (and, in training, augmented) images in [-1, 1]."""
+    def resize(self, images: Tensor) -> Tensor:
+        """(..., 3, H, W) -> (..., 3, S, S) at the policy's input size (antialiased downscale)."""
         size = self.config.image_size
-        if images.shape[-2:] != (size, size):
-            images = F.interpolate(
-                images, size=(size, size), mode="bilinear", antialias=True, align_corners=False
-            )
-        return images * 2 - 1
+        if images.shape[-2:] == (size, size):
+            return images
+        flat = F.interpolate(
+            images.flatten(0, -4), size=(size, size), mode="bilinear", antialias=True, align_corners=False
+        )
+        return flat.view(*images.shape[:-2], size, size)
 
     def augment(self, images: Tensor) -> Tensor:
         """Random shift, zoom-in and brightness/contrast jitter; one draw per sample across its window.
@@ -289,10 +290,11 @@ class OctoModel(nn.Module):
 
         obs_groups = []
         for camera, (key, stem) in enumerate(zip(cfg.camera_keys, self.stems, strict=True)):
-            images = batch[key]
+            # Augment after resizing: 4x fewer pixels to warp, same effect on the tokens.
+            images = self.resize(batch[key])
             if self.training and (cfg.augment_shift > 0 or cfg.augment_scale > 0 or cfg.augment_color > 0):
                 images = self.augment(images)
-            tokens = stem(self.prepare_images(images.flatten(0, 1)))
+            tokens = stem(images.flatten(0, 1) * 2 - 1)
             obs_groups.append(tokens.view(batch_size, window, -1, cfg.dim_model) + self.camera_pos[camera])
         if self.proprio_proj is not None:
             obs_groups.append(self.proprio_proj(batch[OBS_STATE])[:, :, None] + self.proprio_pos)

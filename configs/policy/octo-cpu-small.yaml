@@ -1,0 +1,41 @@
+# Octo cpu-small: trains on a 2-core CPU in under an hour (lerobot-train TrainPipelineConfig).
+#   uv run lerobot-train --config_path=configs/policy/octo-cpu-small.yaml \
+#       --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal
+# output_dir must not exist yet; pass --output_dir=... for a second run.
+dataset:
+  repo_id: local/bowl_nominal
+  root: datasets/bowl_nominal
+  video_backend: torchcodec
+policy:
+  type: octo
+  device: cpu
+  push_to_hub: false
+  n_obs_steps: 2
+  chunk_size: 4
+  n_action_steps: 4
+  execution: temporal_ensemble
+  use_scene_camera: true
+  use_proprio: true
+  image_size: 64
+  stem_features: [16, 32, 64, 128]
+  language_max_length: 16
+  dim_model: 128
+  n_layers: 3
+  n_heads: 4
+  dim_feedforward: 512
+  diffusion_steps: 20
+  head_hidden_dim: 256
+  head_num_blocks: 3
+  optimizer_lr: 0.0003
+  scheduler_warmup_steps: 300
+  scheduler_decay_steps: 8000
+output_dir: outputs/train/octo-cpu-small
+job_name: octo-cpu-small
+seed: 1000
+batch_size: 32
+steps: 8000
+num_workers: 1
+log_freq: 100
+save_freq: 2000
+wandb:
+  enable: false
