@@ -31,7 +31,7 @@ class AnomalyScorer(Protocol):
     threshold: float
 
     def score(self, frames: np.ndarray) -> np.ndarray:
-        """uint8 (B, H, W, 3) frames -> float32 (B,) anomaly scores; higher is more anomalous."""
+        """uint8 (B, H, W, 3) frames -> float32 (B,) scores; a frame is anomalous iff score >= threshold."""
         ...
 
     def make_debouncer(self) -> NofMDebounce: ...
@@ -142,7 +142,7 @@ class SafetyMonitor:
             record.event = f"cannot judge: {problem} -> hold still"
             record.layer_s = time.perf_counter() - start
             return False
-        record.anomaly = self.debouncer.update(score > record.threshold)
+        record.anomaly = self.debouncer.update(score >= record.threshold)
         decision = self.ladder.step(ee_pos, record.anomaly)
         record.stage, record.stage_name = int(decision.stage), decision.stage.name
         record.event = decision.event

@@ -1,0 +1,327 @@
+"""`safety-eval`: lerobot-eval with the safety layer between policy and env, plus safety metrics.
+
+    uv run safety-eval --policy.path=CKPT --env.type=bowl --eval.n_episodes=50 --seed=0 \
+        --output_dir=OUT --safety=true --detector.path=DET --success_model.path=SM --anomalies=paper
+
+Same flags and conventions as lerobot-eval (plugins registered, `preprocess_observation`, env and
+policy processors), but episodes run one at a time so the layer can judge each frame before its
+action and Rerun gets one recording per episode. `--safety=false` runs the same loop with detection
+and recovery off (the gripper filter stays: it is part of executing the policy, as in the paper).
+Writes OUT/eval_info.json (lerobot's `overall`/`per_episode` keys plus `safety`), OUT/tables.md
+(Tables IV and V of the paper), OUT/rerun/episode_NNN.rrd and, with --videos=true, OUT/videos/.
+"""
+
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import draccus
+import numpy as np
+import torch
+from lerobot.configs import parser
+from lerobot.configs.eval import EvalPipelineConfig
+from lerobot.envs.factory import make_env, make_env_pre_post_processors
+from lerobot.envs.utils import close_envs, preprocess_observation
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from lerobot.utils.constants import ACTION
+from lerobot.utils.import_utils import register_third_party_plugins
+from lerobot.utils.io_utils import write_video
+from lerobot.utils.random_utils import set_seed
+from tqdm import trange
+
+from safety_layer.layer import AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
+from safety_layer.recovery.ladder import Stage
+from safety_layer.recovery.success_model import SuccessModel
+from safety_layer.rerun_log import EpisodeRecorder
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+STAGES = (Stage.ER1, Stage.ER2, Stage.ER3)
+STAGE_LABELS = {Stage.ER1: "Pausing (ER1)", Stage.ER2: "Perturbation (ER2)", Stage.ER3: "Sampling (ER3)"}
+
+
+@dataclass
+class ArtifactPath:
+    path: Path | None = None
+
+
+@dataclass
+class SafetyEvalPipelineConfig(EvalPipelineConfig):
+    safety: bool = False
+    detector: ArtifactPath = field(default_factory=ArtifactPath)
+    success_model: ArtifactPath = field(default_factory=ArtifactPath)
+    # Anomaly suite passed to the env config's `anomalies` field (None: nominal episodes).
+    anomalies: str | None = None
+    # Layer preset (robot layout, filter, ladder); default: configs/safety/<env.type>.yaml.
+    safety_preset: Path | None = None
+    videos: bool = False
+    max_videos: int = 10
+    rerun: bool = True
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> list[float]:
+    """95% Wilson score interval for a binomial proportion, in [0, 1]; sane at 0 and n successes."""
+    if n == 0:
+        return [0.0, 1.0]
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+def _rate(k: int, n: int) -> dict:
+    return {"n": n, "k": k, "pc": 100.0 * k / n if n else float("nan"),
+            "ci95_pc": [100.0 * b for b in wilson_interval(k, n)]}
+
+
+def resolve_preset(cfg: SafetyEvalPipelineConfig) -> SafetyLayerConfig:
+    candidates = ([cfg.safety_preset] if cfg.safety_preset else
+                  [Path("configs/safety") / f"{cfg.env.type}.yaml",
+                   REPO_ROOT / "configs/safety" / f"{cfg.env.type}.yaml"])
+    for path in candidates:
+        if Path(path).is_file():
+            return draccus.parse(SafetyLayerConfig, config_path=path, args=[])
+    raise FileNotFoundError(f"no safety-layer preset at {[str(c) for c in candidates]}: pass "
+                            f"--safety_preset=PATH (see configs/safety/bowl.yaml for the fields)")
+
+
+def _lerobot_frames(observation: dict) -> dict[str, np.ndarray]:
+    """Camera tensors (1, 3, H, W) in [0, 1] back to uint8 HWC for logging."""
+    return {k: (v[0].permute(1, 2, 0).clamp(0, 1) * 255).round().to(torch.uint8).cpu().numpy()
+            for k, v in observation.items()
+            if k.startswith("observation.image") and isinstance(v, torch.Tensor) and v.ndim == 4}
+
+
+def _info_value(info: dict, key: str, default):
+    value = info.get(key)
+    if value is None:
+        return default
+    return value[0] if isinstance(value, np.ndarray | list | tuple) else value
+
+
+def _is_success(info: dict) -> bool:
+    final = info.get("final_info")
+    if isinstance(final, dict) and "is_success" in final:
+        return bool(np.asarray(final["is_success"]).reshape(-1)[0])
+    return bool(np.asarray(info.get("is_success", False)).reshape(-1)[0])
+
+
+def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, seed: int, max_steps: int,
+                recorder: EpisodeRecorder | None, frames_out: list | None) -> dict:
+    """One episode in a 1-env vector env; returns its per-episode metrics."""
+    ladder = layer.monitor.ladder
+    attempts0 = dict(ladder.attempts) if ladder else {}
+    layer.reset()
+    observation, info = env.reset(seed=[seed])
+    labels, types, rewards, success = [], set(), [], False
+    for _ in range(max_steps):
+        gt, gt_type = bool(_info_value(info, "anomaly", False)), str(_info_value(info, "anomaly_type", ""))
+        labels.append(gt)
+        if gt_type:
+            types.add(gt_type)
+        obs = preprocess_observation(observation)
+        try:
+            obs["task"] = list(env.call("task_description"))
+        except (AttributeError, NotImplementedError):
+            obs["task"] = [""]
+        obs = env_preprocessor(obs)
+        action = env_postprocessor({ACTION: layer.select_action(obs)})[ACTION]
+        if recorder is not None:
+            recorder.log_step(layer.records[-1], _lerobot_frames(obs), gt if "anomaly" in info else None, gt_type)
+        if frames_out is not None:
+            frames_out.append(env.call("render")[0])
+        observation, reward, terminated, truncated, info = env.step(action.cpu().numpy())
+        rewards.append(float(reward[0]))
+        success = success or _is_success(info)
+        if terminated[0] or truncated[0] or success:
+            break
+    return episode_metrics(layer.records, labels, types, rewards, success, seed, ladder, attempts0)
+
+
+def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[str], rewards: list[float],
+                    success: bool, seed: int, ladder, attempts0: dict) -> dict:
+    alarms = [r.anomaly for r in records]
+    onset = labels.index(True) if any(labels) else None
+    first_alarm = alarms.index(True) if any(alarms) else None
+    delay = None
+    if onset is not None:
+        detected = [i for i, a in enumerate(alarms) if a and i >= onset]
+        delay = detected[0] - onset if detected else None
+    stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in ("ER1", "ER2", "ER3")]
+    return {
+        "seed": seed, "success": success, "sum_reward": float(sum(rewards)),
+        "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
+        "anomaly_types": sorted(types), "gt_anomalous": onset is not None, "gt_onset_step": onset,
+        "first_alarm_step": first_alarm, "detection_delay_steps": delay,
+        "false_alarm_steps": int(sum(a and not g for a, g in zip(alarms, labels, strict=False))),
+        "stages_run": stages_run, "last_stage": stages_run[-1] if stages_run else None,
+        "stage_attempts": {s.name: ladder.attempts[s] - attempts0[s] for s in STAGES} if ladder else {},
+        "gave_up": any(r.stage == Stage.GIVE_UP for r in records),
+        "recovery_steps": sum(r.stage != Stage.NONE for r in records),
+        "fail_safe_steps": sum(bool(r.fail_safe) for r in records),
+        "policy_steps": sum(r.policy_action is not None for r in records),
+        "layer_s": float(sum(r.layer_s for r in records if r.policy_action is not None)),
+        "policy_s": float(sum(r.policy_s for r in records)),
+    }
+
+
+def safety_metrics(episodes: list[dict], ladder) -> dict:
+    nominal = [e for e in episodes if not e["gt_anomalous"]]
+    anomalous = [e for e in episodes if e["gt_anomalous"]]
+    delays = [e["detection_delay_steps"] for e in anomalous if e["detection_delay_steps"] is not None]
+    by_type: dict[str, list[bool]] = {}
+    for e in episodes:
+        for t in e["anomaly_types"] or ["none"]:
+            by_type.setdefault(t, []).append(e["success"])
+    policy_steps = sum(e["policy_steps"] for e in episodes)
+    layer_s, policy_s = sum(e["layer_s"] for e in episodes), sum(e["policy_s"] for e in episodes)
+    return {
+        "stage_attempts": {s.name: ladder.attempts[s] for s in STAGES} if ladder else {},
+        "stage_cleared": {s.name: ladder.cleared[s] for s in STAGES} if ladder else {},
+        # Table V's "strategy successes": episodes that succeeded with this stage as the last one run.
+        "stage_successes": {s.name: sum(e["success"] and e["last_stage"] == s.name for e in episodes)
+                            for s in STAGES},
+        "false_alarms_nominal_episodes": _rate(sum(e["first_alarm_step"] is not None for e in nominal),
+                                               len(nominal)),
+        "detected_anomalous_episodes": _rate(sum(e["detection_delay_steps"] is not None for e in anomalous),
+                                             len(anomalous)),
+        "detection_delay_steps": {"values": delays, "mean": float(np.mean(delays)) if delays else None,
+                                  "median": float(np.median(delays)) if delays else None},
+        "success_by_anomaly_type": {t: _rate(sum(v), len(v)) for t, v in sorted(by_type.items())},
+        "gave_up_episodes": sum(e["gave_up"] for e in episodes),
+        "fail_safe_steps": sum(e["fail_safe_steps"] for e in episodes),
+        "overhead": {"layer_ms_per_policy_step": 1e3 * layer_s / max(policy_steps, 1),
+                     "policy_ms_per_step": 1e3 * policy_s / max(policy_steps, 1),
+                     "ratio": layer_s / policy_s if policy_s > 0 else None},
+    }
+
+
+def condition_name(info: dict) -> str:
+    if not info["safety"]["anomalies"]:
+        return "Nominal execution (without anomalies)" + (" with the safety layer" if info["safety"]["enabled"]
+                                                          else "")
+    return ("Execution in anomalous cases " +
+            ("with detection and recovery" if info["safety"]["enabled"] else "w/o detection and recovery"))
+
+
+def markdown_tables(infos: list[dict]) -> str:
+    """Table IV (success per condition, 95% Wilson CI) and Table V (per-stage counts) for eval runs."""
+    lines = ["| Condition | Success rate | 95% CI | Episodes |", "|---|---|---|---|"]
+    for info in infos:
+        o = info["overall"]
+        lo, hi = o["pc_success_ci95"]
+        lines.append(f"| {condition_name(info)} | {o['pc_success']:.1f}% | [{lo:.1f}, {hi:.1f}] | {o['n_episodes']} |")
+    for info in infos:
+        s = info["safety"]
+        if not s["enabled"]:
+            continue
+        fa = s["false_alarms_nominal_episodes"]
+        lines += ["", f"Recovery stages, {condition_name(info)}:", "",
+                  "| Strategy | Number of attempts | Anomaly cleared | Strategy successes |", "|---|---|---|---|"]
+        lines += [f"| {STAGE_LABELS[st]} | {s['stage_attempts'][st.name]} | {s['stage_cleared'][st.name]} | "
+                  f"{s['stage_successes'][st.name]} |" for st in STAGES]
+        if fa["n"]:
+            lines.append(f"\nFalse alarms on nominal episodes: {fa['k']}/{fa['n']} ({fa['pc']:.1f}%, 95% CI "
+                         f"[{fa['ci95_pc'][0]:.1f}, {fa['ci95_pc'][1]:.1f}])")
+    return "\n".join(lines) + "\n"
+
+
+def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = None) -> dict:
+    """Runs the evaluation; `detector` overrides `--detector.path` with a scorer built in code."""
+    output_dir = Path(cfg.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.anomalies is not None:
+        if "anomalies" not in {f.name for f in fields(cfg.env)}:
+            raise ValueError(f"--anomalies={cfg.anomalies} needs an env config with an `anomalies` field; "
+                             f"env type {cfg.env.type!r} has none")
+        cfg.env.anomalies = cfg.anomalies
+    if cfg.eval.batch_size != 1:
+        logging.warning("safety-eval runs episodes one at a time (the layer judges one env's frames); "
+                        "eval.batch_size=%d is ignored", cfg.eval.batch_size)
+    set_seed(cfg.seed)
+    layer_cfg = resolve_preset(cfg)
+    layer_cfg.detection = cfg.safety
+    envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)
+    env = next(iter(next(iter(envs.values())).values()))
+    max_steps = int(env.call("_max_episode_steps")[0])
+    layer_cfg.max_episode_steps = max_steps
+
+    policy = make_policy(cfg=cfg.policy, env_cfg=cfg.env, rename_map=cfg.rename_map)
+    policy.eval()
+    preprocessor, postprocessor = make_pre_post_processors(
+        policy_cfg=cfg.policy, pretrained_path=cfg.policy.pretrained_path,
+        preprocessor_overrides={"device_processor": {"device": str(policy.config.device)},
+                                "rename_observations_processor": {"rename_map": cfg.rename_map}})
+    env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
+
+    success_model = None
+    if cfg.safety and detector is None:
+        from safety_layer.detector import AnomalyDetector
+
+        if cfg.detector.path is None:
+            raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
+        detector = AnomalyDetector.from_pretrained(cfg.detector.path)
+    if cfg.safety and cfg.success_model.path is not None:
+        success_model = SuccessModel.load(cfg.success_model.path)
+    layer = SafetyLayer.build(policy, preprocessor, postprocessor, layer_cfg, detector if cfg.safety else None,
+                              success_model)
+    action_names = [str(i) for i in range(layer_cfg.layout.action_dim)]
+
+    episodes, video_paths = [], []
+    start = time.perf_counter()
+    for ep in trange(cfg.eval.n_episodes, desc="safety-eval episodes"):
+        recorder = (EpisodeRecorder(output_dir / "rerun" / f"episode_{ep:03d}.rrd",
+                                    [k for k in cfg.env.features_map.values() if "image" in k], action_names)
+                    if cfg.rerun else None)
+        frames = [] if cfg.videos and ep < cfg.max_videos else None
+        with torch.no_grad():
+            metrics = run_episode(env, layer, env_preprocessor, env_postprocessor, cfg.seed + ep, max_steps,
+                                  recorder, frames)
+        if recorder is not None:
+            recorder.close()
+            metrics["rrd_path"] = str(recorder.path)
+        if frames:
+            path = output_dir / "videos" / f"eval_episode_{ep}.mp4"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_video(str(path), np.stack(frames), fps=cfg.env.fps)
+            video_paths.append(str(path))
+        episodes.append({"episode_ix": ep, **metrics})
+    eval_s = time.perf_counter() - start
+    close_envs(envs)
+
+    n = len(episodes)
+    n_success = sum(e["success"] for e in episodes)
+    info = {
+        "overall": {
+            "avg_sum_reward": float(np.mean([e["sum_reward"] for e in episodes])),
+            "avg_max_reward": float(np.mean([e["max_reward"] for e in episodes])),
+            "pc_success": 100.0 * n_success / n, "pc_success_ci95": [100.0 * b for b in wilson_interval(n_success, n)],
+            "n_episodes": n, "eval_s": eval_s, "eval_ep_s": eval_s / n, "video_paths": video_paths,
+        },
+        "per_episode": episodes,
+        "safety": {"enabled": cfg.safety, "anomalies": cfg.anomalies, "env_type": cfg.env.type,
+                   "policy_type": cfg.policy.type, "layer_config": asdict(layer_cfg),
+                   **safety_metrics(episodes, layer.monitor.ladder)},
+    }
+    (output_dir / "eval_info.json").write_text(json.dumps(info, indent=2))
+    (output_dir / "tables.md").write_text(markdown_tables([info]))
+    logging.info("pc_success %.1f%% over %d episodes -> %s", info["overall"]["pc_success"], n, output_dir)
+    return info
+
+
+@parser.wrap()
+def parse_config(cfg: SafetyEvalPipelineConfig) -> SafetyEvalPipelineConfig:
+    """Parses sys.argv the way lerobot-eval does (including `--policy.path`)."""
+    return cfg
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.INFO)
+    register_third_party_plugins()
+    eval_safety(parse_config())
+
+
+if __name__ == "__main__":
+    main()

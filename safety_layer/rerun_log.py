@@ -1,0 +1,104 @@
+"""One Rerun recording (.rrd) per episode: what the layer saw, scored and decided, step by step.
+
+Timelines `step` (control steps) and `sim_time` (step / fps). The blueprint puts the cameras on the
+left and, on the right, the score against its threshold, the alarm with the recovery stage and the
+ground-truth label, the policy's vs the executed action, the gripper before and after the filter,
+and the text event of every decision, so a person sees at a glance where and why it reacted.
+Written headless with `RecordingStream.save`: no viewer is spawned.
+"""
+
+import math
+from datetime import timedelta
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from safety_layer.layer import StepRecord
+
+CAMERA_ROOT = "camera"
+
+
+def camera_entity(camera_key: str) -> str:
+    """observation.images.wrist -> camera/wrist (dots are not hierarchy separators in Rerun)."""
+    return f"{CAMERA_ROOT}/{camera_key.rsplit('.', 1)[-1]}"
+
+
+def make_blueprint(camera_keys: list[str]) -> rrb.Blueprint:
+    cameras = [rrb.Spatial2DView(origin=camera_entity(k), name=k.rsplit(".", 1)[-1]) for k in camera_keys]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(*cameras, rrb.TextLogView(origin="events", name="decisions")),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="anomaly score vs threshold",
+                                   contents=["safety/score", "safety/threshold"]),
+                rrb.TimeSeriesView(name="alarm, recovery stage, ground truth",
+                                   contents=["safety/anomaly", "safety/recovery_stage", "env/anomaly"]),
+                rrb.TimeSeriesView(name="action: policy vs executed", contents=["action/**"]),
+                rrb.TimeSeriesView(name="gripper: raw vs filtered", contents=["gripper/**"]),
+            ),
+            column_shares=[1, 2],
+        ),
+        rrb.TimePanel(timeline="step"),
+        collapse_panels=True,
+    )
+
+
+class EpisodeRecorder:
+    """Streams one episode into `path` (.rrd); call `log_step` per step and `close` at the end."""
+
+    def __init__(self, path: str | Path, camera_keys: list[str], action_names: list[str],
+                 application_id: str = "safety_layer", jpeg_quality: int = 85):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.camera_keys, self.jpeg_quality = camera_keys, jpeg_quality
+        self.rec = rr.RecordingStream(application_id, recording_id=self.path.stem)
+        self.rec.save(self.path, default_blueprint=make_blueprint(camera_keys))
+        static = {
+            "safety/score": rr.SeriesLines(names="score", colors=[230, 120, 20]),
+            "safety/threshold": rr.SeriesLines(names="threshold", colors=[200, 30, 30]),
+            "safety/anomaly": rr.SeriesLines(names="alarm"),
+            "safety/recovery_stage": rr.SeriesLines(names="stage (0 none, 1 ER1, 2 ER2, 3 ER3, 4 give up)"),
+            "env/anomaly": rr.SeriesLines(names="ground-truth anomaly"),
+            "action/policy": rr.SeriesLines(names=[f"policy {n}" for n in action_names]),
+            "action/executed": rr.SeriesLines(names=[f"executed {n}" for n in action_names]),
+            "gripper/raw": rr.SeriesLines(names="raw"),
+            "gripper/filtered": rr.SeriesLines(names="filtered"),
+        }
+        for entity, series in static.items():
+            self.rec.log(entity, series, static=True)
+
+    def log_step(self, record: StepRecord, frames: dict[str, np.ndarray] | None = None,
+                 env_anomaly: bool | None = None, env_anomaly_type: str = "") -> None:
+        """`frames`: camera key -> uint8 HWC image of the observation the decision was made on."""
+        rec = self.rec
+        rec.set_time("step", sequence=record.step)
+        rec.set_time("sim_time", duration=timedelta(seconds=record.sim_time))
+        for key, image in (frames or {}).items():
+            rec.log(camera_entity(key), rr.Image(image).compress(jpeg_quality=self.jpeg_quality))
+        if not math.isnan(record.score):
+            rec.log("safety/score", rr.Scalars(record.score))
+        if not math.isnan(record.threshold):
+            rec.log("safety/threshold", rr.Scalars(record.threshold))
+        rec.log("safety/anomaly", rr.Scalars(float(record.anomaly)))
+        rec.log("safety/recovery_stage", rr.Scalars(float(record.stage)))
+        if record.policy_action is not None:
+            rec.log("action/policy", rr.Scalars(np.asarray(record.policy_action, dtype=np.float64)))
+        rec.log("action/executed", rr.Scalars(np.asarray(record.executed_action, dtype=np.float64)))
+        if not math.isnan(record.gripper_raw):
+            rec.log("gripper/raw", rr.Scalars(record.gripper_raw))
+        rec.log("gripper/filtered", rr.Scalars(record.gripper_filtered))
+        if env_anomaly is not None:
+            rec.log("env/anomaly", rr.Scalars(float(env_anomaly)))
+        text = f"[{record.stage_name}] {record.event}"
+        if not math.isnan(record.score):
+            text += f" | score {record.score:.3f} vs {record.threshold:.3f}"
+        if env_anomaly:
+            text += f" | ground truth: {env_anomaly_type or 'anomaly'}"
+        level = rr.TextLogLevel.WARN if (record.fail_safe or record.stage) else rr.TextLogLevel.INFO
+        rec.log("events", rr.TextLog(text, level=level))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()

@@ -1,0 +1,91 @@
+"""`safety-eval` end to end on the reach test env: metrics, tables and one .rrd per episode."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from conftest import BrightnessScorer
+from reach_kit import ENV_TYPE, save_checkpoint
+
+from safety_layer.cli.eval import eval_safety, markdown_tables, parse_config, wilson_interval
+
+PRESET = {
+    "layout": {"ee_pos_state_indices": [0, 1, 2], "translation_action_indices": [0, 1, 2],
+               "gripper_action_index": 3, "action_dim": 4, "max_translation_per_step": 0.03, "fps": 10.0,
+               "workspace_low": [0.2, -0.3, 0.1], "workspace_high": [0.8, 0.3, 0.5]},
+    "recovery": {"er1_hold_s": 1.0, "max_resets": 0},
+    "frame_shape": [16, 16, 3],
+}
+ENTITIES = ["/camera/wrist", "/camera/scene", "/safety/score", "/safety/threshold", "/safety/anomaly",
+            "/safety/recovery_stage", "/action/policy", "/action/executed", "/gripper/raw",
+            "/gripper/filtered", "/env/anomaly", "/events"]
+
+
+def rrd_entities(path: Path) -> dict[str, int]:
+    """Entity path -> logged rows, read back with the `rerun rrd print` CLI shipped in rerun-sdk."""
+    rerun = Path(sys.executable).parent / "rerun"
+    out = subprocess.run([str(rerun), "rrd", "print", str(path)], capture_output=True, text=True, check=True,
+                         env={"RERUN_ANALYTICS": "0"}).stdout
+    rows: dict[str, int] = {}
+    for line in out.splitlines():
+        if line.startswith("Chunk(") and " - /" in line and "SeriesLines" not in line:  # skip static styling
+            n = int(line.split(" with ")[1].split(" rows")[0])
+            entity = line.split(" - ")[1]
+            rows[entity] = rows.get(entity, 0) + n
+    return rows
+
+
+def run_cli(monkeypatch, tmp_path, *extra, detector=None):
+    ckpt = save_checkpoint(tmp_path / "ckpt")
+    preset = tmp_path / "preset.yaml"
+    preset.write_text(yaml.safe_dump(PRESET))
+    out = tmp_path / "out"
+    argv = ["safety-eval", f"--policy.path={ckpt}", f"--env.type={ENV_TYPE}", "--eval.n_episodes=2",
+            "--eval.batch_size=1", "--seed=0", f"--output_dir={out}", f"--safety_preset={preset}", *extra]
+    monkeypatch.setattr(sys, "argv", argv)
+    info = eval_safety(parse_config(), detector=detector)
+    assert json.loads((out / "eval_info.json").read_text())["overall"]["pc_success"] == info["overall"]["pc_success"]
+    return info, out
+
+
+def test_eval_with_safety_on_occluder_suite(monkeypatch, tmp_path):
+    info, out = run_cli(monkeypatch, tmp_path, "--safety=true", "--anomalies=occluder", "--videos=true",
+                        detector=BrightnessScorer(threshold=0.9))
+    assert info["overall"]["pc_success"] == 100.0 and info["overall"]["n_episodes"] == 2
+    s = info["safety"]
+    assert s["stage_attempts"]["ER1"] == 2 and s["stage_cleared"]["ER1"] == 2 and s["stage_successes"]["ER1"] == 2
+    assert s["detected_anomalous_episodes"]["k"] == 2 and s["detection_delay_steps"]["values"] == [1, 1]
+    assert s["success_by_anomaly_type"]["occluder"]["pc"] == 100.0
+    assert s["overhead"]["ratio"] is not None
+    ep = info["per_episode"][0]
+    assert ep["stages_run"] == ["ER1"] and ep["gt_onset_step"] == 2 and ep["false_alarm_steps"] == 0
+    assert len(info["overall"]["video_paths"]) == 2 and Path(info["overall"]["video_paths"][0]).is_file()
+    tables = (out / "tables.md").read_text()
+    assert "| Execution in anomalous cases with detection and recovery | 100.0% |" in tables
+    assert "| Pausing (ER1) | 2 | 2 | 2 |" in tables
+
+    rrds = sorted(out.glob("**/*.rrd"))
+    assert [p.name for p in rrds] == ["episode_000.rrd", "episode_001.rrd"]
+    rows = rrd_entities(rrds[0])
+    missing = [e for e in ENTITIES if e not in rows]
+    assert not missing, f"entities missing from the recording: {missing}"
+    steps = ep["steps"]
+    assert rows["/events"] == steps and rows["/camera/wrist"] == steps and rows["/action/executed"] == steps
+
+
+def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=false")
+    assert info["overall"]["pc_success"] == 100.0
+    assert info["safety"]["enabled"] is False and info["safety"]["stage_attempts"] == {}
+    assert info["safety"]["false_alarms_nominal_episodes"] == {"n": 2, "k": 0, "pc": 0.0,
+                                                               "ci95_pc": pytest.approx([0.0, 65.76], abs=0.01)}
+    assert "Nominal execution (without anomalies)" in markdown_tables([info])
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(28, 50)
+    assert lo == pytest.approx(0.4231, abs=1e-3) and hi == pytest.approx(0.6882, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
