@@ -1,0 +1,1 @@
+from safety_layer.detector import AnomalyDetector  # noqa: F401

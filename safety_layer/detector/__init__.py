@@ -1,0 +1,6 @@
+"""Visual anomaly detector: DINO-fine-tuned ResNet features, a nominal memory bank, calibrated thresholds."""
+
+from safety_layer.detector.debounce import NofMDebounce
+from safety_layer.detector.detector import AnomalyDetector
+
+__all__ = ["AnomalyDetector", "NofMDebounce"]

@@ -1,0 +1,120 @@
+"""Reading one camera's frames and the anomaly labels out of a LeRobotDataset, episode by episode.
+
+`LeRobotDataset.__getitem__` decodes a video seek per frame and converts to float; here each
+episode's frames are decoded in one call as uint8, the form score() takes at run time.
+"""
+
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+from tqdm import tqdm
+
+ANOMALY_KEY = "safety.anomaly"
+ANOMALY_TYPE_KEY = "safety.anomaly_type"
+ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
+
+
+@dataclass
+class FrameSet:
+    """Frames of one camera with per-frame episode ids and (when the dataset has them) anomaly labels."""
+
+    frames: np.ndarray  # uint8 (N, H, W, 3)
+    episode_index: np.ndarray  # int64 (N,)
+    frame_index: np.ndarray  # int64 (N,)
+    anomaly: np.ndarray | None  # bool (N,)
+    anomaly_type: np.ndarray | None  # int64 (N,), 0 = none, else 1 + index into type_names
+    type_names: list[str]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def select(self, mask: np.ndarray) -> "FrameSet":
+        return FrameSet(
+            self.frames[mask], self.episode_index[mask], self.frame_index[mask],
+            None if self.anomaly is None else self.anomaly[mask],
+            None if self.anomaly_type is None else self.anomaly_type[mask],
+            self.type_names,
+        )
+
+    def select_episodes(self, episodes) -> "FrameSet":
+        return self.select(np.isin(self.episode_index, np.asarray(list(episodes))))
+
+    @property
+    def episodes(self) -> np.ndarray:
+        return np.unique(self.episode_index)
+
+    def type_name(self, type_id: int) -> str:
+        if type_id == 0:
+            return "none"
+        return self.type_names[type_id - 1] if type_id - 1 < len(self.type_names) else f"type_{type_id - 1}"
+
+
+def _column(table, name: str) -> np.ndarray:
+    values = table.column(name).to_pylist()
+    return np.asarray([v[0] if isinstance(v, list) else v for v in values])
+
+
+def load_frames(
+    repo_id: str, root: str | Path | None, camera_key: str, episodes: list[int] | None = None,
+    video_backend: str = "pyav", progress: bool = True,
+) -> FrameSet:
+    """Loads every frame of `camera_key` (uint8 HWC) with labels; clear errors for unusable datasets."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    meta = LeRobotDatasetMetadata(repo_id, root=root)
+    if camera_key not in meta.features:
+        raise KeyError(
+            f"camera key {camera_key!r} is not in dataset {repo_id} ({root}); its camera keys are "
+            f"{meta.camera_keys} (all features: {sorted(meta.features)})"
+        )
+    if camera_key not in meta.camera_keys:
+        raise ValueError(f"{camera_key!r} in {repo_id} is a {meta.features[camera_key]['dtype']} feature, not a camera")
+    if meta.total_episodes == 0 or meta.total_frames == 0:
+        raise ValueError(f"dataset {repo_id} at {root} is empty (0 episodes / frames)")
+    ds = LeRobotDataset(repo_id, root=root, episodes=episodes, video_backend=video_backend, return_uint8=True)
+    table = ds.hf_dataset.data
+    if table.num_rows == 0:
+        raise ValueError(f"dataset {repo_id} at {root} has no frames in episodes {episodes}")
+    episode_index = _column(table, "episode_index").astype(np.int64)
+    frame_index = _column(table, "frame_index").astype(np.int64)
+    timestamps = _column(table, "timestamp").astype(np.float64)
+    anomaly = _column(table, ANOMALY_KEY).astype(bool) if ANOMALY_KEY in table.column_names else None
+    anomaly_type = (
+        _column(table, ANOMALY_TYPE_KEY).astype(np.int64) if ANOMALY_TYPE_KEY in table.column_names else None
+    )
+    frames = np.empty((table.num_rows, *meta.features[camera_key]["shape"]), dtype=np.uint8)
+    is_video = camera_key in meta.video_keys
+    image_column = None if is_video else table.column(camera_key).to_pylist()
+    for ep in tqdm(np.unique(episode_index), desc=f"decode {Path(str(root)).name}", disable=not progress):
+        rows = np.flatnonzero(episode_index == ep)
+        if is_video:
+            offset = meta.episodes[int(ep)][f"videos/{camera_key}/from_timestamp"]
+            decoded = decode_video_frames(
+                Path(ds.root) / meta.get_video_file_path(int(ep), camera_key),
+                [offset + float(t) for t in timestamps[rows]], ds.tolerance_s, video_backend, return_uint8=True,
+            )
+            frames[rows] = _to_hwc_uint8(decoded)
+        else:
+            for r in rows:
+                frames[r] = np.asarray(Image.open(io.BytesIO(image_column[r]["bytes"])).convert("RGB"))
+    return FrameSet(frames, episode_index, frame_index, anomaly, anomaly_type, _type_names(ds.root))
+
+
+def _to_hwc_uint8(decoded: torch.Tensor) -> np.ndarray:
+    if decoded.dtype != torch.uint8:
+        decoded = decoded.mul(255.0).round_().clamp_(0, 255).to(torch.uint8)
+    return decoded.permute(0, 2, 3, 1).numpy()
+
+
+def _type_names(root: Path) -> list[str]:
+    path = Path(root) / ANOMALY_TYPES_FILE
+    if not path.is_file():
+        return []
+    names = json.loads(path.read_text())
+    return [str(n) for n in names] if isinstance(names, list) else []

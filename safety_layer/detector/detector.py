@@ -1,0 +1,139 @@
+"""AnomalyDetector: backbone + memory bank + threshold + debounce, saved and loaded as one directory.
+
+Keeping the threshold, the bank statistics and the backbone together is the point: the paper's
+code hard-coded a threshold far from the checkpoint and bank it had been calibrated on.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from safety_layer.detector.backbone import FEATURE_DIMS, ResNetTrunk, build_backbone
+from safety_layer.detector.bank import MemoryBank
+from safety_layer.detector.debounce import NofMDebounce
+from safety_layer.detector.preprocess import frames_to_tensor, validate_frames
+
+CONFIG_FILE = "config.json"
+BACKBONE_FILE = "backbone.safetensors"
+BANK_FILE = "bank.safetensors"
+FORMAT_VERSION = 1
+
+
+class AnomalyDetector:
+    """Scores uint8 camera frames by their distance to nominal features; anomalous iff score >= threshold."""
+
+    def __init__(
+        self, backbone: ResNetTrunk, bank: MemoryBank, *, arch: str, camera_key: str, frame_hw: tuple[int, int],
+        image_size: int, threshold: float = float("inf"), threshold_info: dict | None = None,
+        debounce_n: int = 2, debounce_m: int = 3, batch_size: int = 64, device: str | torch.device = "cpu",
+        extra: dict | None = None,
+    ):
+        if FEATURE_DIMS[arch] != bank.dim:
+            raise ValueError(f"bank feature dim {bank.dim} does not match {arch}'s {FEATURE_DIMS[arch]}")
+        NofMDebounce(debounce_n, debounce_m)  # validates n, m
+        self.device = torch.device(device)
+        self.backbone = backbone.to(self.device).eval()
+        self.bank = bank
+        self.arch, self.camera_key = arch, camera_key
+        self.frame_hw, self.image_size = tuple(frame_hw), image_size
+        self.threshold = float(threshold)
+        self.threshold_info = threshold_info or {}
+        self.debounce_n, self.debounce_m = debounce_n, debounce_m
+        self.batch_size = batch_size
+        self.extra = extra or {}
+
+    @property
+    def feature_dim(self) -> int:
+        return self.bank.dim
+
+    @torch.inference_mode()
+    def features(self, frames: np.ndarray) -> torch.Tensor:
+        """Raw (un-normalised) backbone features of uint8 (B, H, W, 3) frames: (B, feature_dim), on CPU."""
+        frames = validate_frames(frames, self.frame_hw)
+        out = [
+            self.backbone(frames_to_tensor(frames[i : i + self.batch_size], self.image_size, self.device)).cpu()
+            for i in range(0, len(frames), self.batch_size)
+        ]
+        return torch.cat(out)
+
+    def score(self, frames: np.ndarray) -> np.ndarray:
+        """Anomaly scores, float32 (B,): distance to the nearest nominal features in z-scored space."""
+        return self.bank.score(self.features(frames)).numpy().astype(np.float32)
+
+    def is_anomalous(self, frames: np.ndarray) -> np.ndarray:
+        """Per-frame decisions (no debounce), bool (B,)."""
+        return self.score(frames) >= self.threshold
+
+    def make_debouncer(self) -> NofMDebounce:
+        """A fresh N-of-M debouncer with the window this detector was calibrated with."""
+        return NofMDebounce(self.debounce_n, self.debounce_m)
+
+    def config_dict(self) -> dict:
+        return {
+            "format_version": FORMAT_VERSION,
+            "arch": self.arch,
+            "camera_key": self.camera_key,
+            "frame_hw": list(self.frame_hw),
+            "image_size": self.image_size,
+            "feature_dim": self.feature_dim,
+            "threshold": self.threshold,
+            "threshold_info": self.threshold_info,
+            "debounce": {"n": self.debounce_n, "m": self.debounce_m},
+            "bank": self.bank.params(),
+            **self.extra,
+        }
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.backbone.state_dict().items()}
+        save_file(state, str(directory / BACKBONE_FILE))
+        save_file({k: v.cpu().contiguous() for k, v in self.bank.tensors().items()}, str(directory / BANK_FILE))
+        (directory / CONFIG_FILE).write_text(json.dumps(self.config_dict(), indent=2, default=float))
+        return directory
+
+    @classmethod
+    def from_pretrained(
+        cls, directory: str | Path, *, camera_key: str | None = None, frame_hw: tuple[int, int] | None = None,
+        feature_dim: int | None = None, device: str | torch.device = "cpu",
+    ) -> "AnomalyDetector":
+        """Loads a saved detector; the optional expectations fail loudly if the artifact does not match."""
+        directory = Path(directory)
+        config_path = directory / CONFIG_FILE
+        if not config_path.is_file():
+            raise FileNotFoundError(f"{directory} is not a detector directory (no {CONFIG_FILE})")
+        cfg = json.loads(config_path.read_text())
+        if camera_key is not None and camera_key != cfg["camera_key"]:
+            raise ValueError(f"detector {directory} was trained on camera {cfg['camera_key']!r}, not {camera_key!r}")
+        if frame_hw is not None and tuple(frame_hw) != tuple(cfg["frame_hw"]):
+            raise ValueError(f"detector {directory} expects {tuple(cfg['frame_hw'])} frames, not {tuple(frame_hw)}")
+        if feature_dim is not None and feature_dim != cfg["feature_dim"]:
+            raise ValueError(f"detector {directory} has feature dim {cfg['feature_dim']}, not {feature_dim}")
+        bank_tensors = load_file(str(directory / BANK_FILE))
+        if bank_tensors["features"].shape[1] != cfg["feature_dim"]:
+            raise ValueError(
+                f"{BANK_FILE} holds {bank_tensors['features'].shape[1]}-d features but {CONFIG_FILE} "
+                f"says {cfg['feature_dim']}: the files come from different detectors"
+            )
+        backbone = build_backbone(cfg["arch"], init="random")
+        missing, unexpected = backbone.load_state_dict(load_file(str(directory / BACKBONE_FILE)), strict=False)
+        if missing or unexpected:
+            raise ValueError(f"{BACKBONE_FILE} does not fit a {cfg['arch']} backbone: missing {missing[:3]}, "
+                             f"unexpected {unexpected[:3]}")
+        bank_params = cfg["bank"]
+        bank = MemoryBank(
+            bank_tensors["features"], bank_tensors["mean"], bank_tensors["std"], index_type=bank_params["index"],
+            k=bank_params["k"], ivf_nlist=bank_params["ivf_nlist"], ivf_nprobe=bank_params["ivf_nprobe"],
+            hnsw_m=bank_params["hnsw_m"],
+        )
+        known = {"format_version", "arch", "camera_key", "frame_hw", "image_size", "feature_dim", "threshold",
+                 "threshold_info", "debounce", "bank"}
+        return cls(
+            backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
+            image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
+            debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device,
+            extra={k: v for k, v in cfg.items() if k not in known},
+        )

@@ -1,0 +1,116 @@
+"""The training report beside the artifact: report.json, report.md, a PR curve and a score histogram."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+from sklearn.metrics import precision_recall_curve
+
+
+def _plots(report: dict, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    scores, threshold = report["scores"], report["metrics"]["threshold"]["value"]
+    val_test = report.get("val_test")
+    if val_test is not None and val_test.anomaly.any() and (~val_test.anomaly).any():
+        precision, recall, _ = precision_recall_curve(val_test.anomaly, scores["val_test"])
+        fig, ax = plt.subplots(figsize=(5, 4))
+        ax.plot(recall, precision, label="fine-tuned" if "dino" in report else "detector")
+        op = report["metrics"]["test_frames"]
+        ax.scatter([op["recall"]], [op["precision"]], color="red", zorder=3, label=f"threshold {threshold:.3g}")
+        ax.set(xlabel="recall", ylabel="precision", title="PR curve, held-out validation frames", xlim=(0, 1.02), ylim=(0, 1.02))
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "pr_curve.png", dpi=120)
+        plt.close(fig)
+        written.append("pr_curve.png")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    groups = []
+    if scores.get("calibration") is not None:
+        groups.append(("nominal calibration", scores["calibration"]))
+    if val_test is not None:
+        groups += [("val nominal", scores["val_test"][~val_test.anomaly]), ("val anomalous", scores["val_test"][val_test.anomaly])]
+    groups = [(name, s) for name, s in groups if len(s)]
+    bins = np.histogram_bin_edges(np.concatenate([s for _, s in groups]), bins=50)
+    for name, s in groups:
+        ax.hist(s, bins=bins, alpha=0.5, density=True, label=f"{name} ({len(s)})")
+    ax.axvline(threshold, color="red", linestyle="--", label="threshold")
+    ax.set(xlabel="anomaly score (kNN distance, z-scored features)", ylabel="density", title="score histogram")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "score_histogram.png", dpi=120)
+    plt.close(fig)
+    written.append("score_histogram.png")
+    return written
+
+
+def _fmt(x) -> str:
+    return f"{x:.3f}" if isinstance(x, float) else str(x)
+
+
+def _table(rows: dict, columns: list[str]) -> list[str]:
+    lines = ["| | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for name, row in rows.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt(row.get(c, "")) for c in columns) + " |")
+    return lines
+
+
+def write_report(report: dict, out: Path, config: dict) -> None:
+    out = Path(out)
+    plots = _plots(report, out)
+    serialisable = {k: v for k, v in report.items() if k not in ("scores", "val_test")}
+    serialisable["score_summary"] = {
+        k: {"n": len(v), "mean": float(np.mean(v)), "p50": float(np.median(v)), "p99": float(np.quantile(v, 0.99))}
+        for k, v in report["scores"].items() if v is not None
+    }
+    serialisable["config"] = config
+    (out / "report.json").write_text(json.dumps(serialisable, indent=2, default=float))
+
+    metrics, timings = report["metrics"], report["timings"]
+    thr = metrics["threshold"]
+    lines = [
+        "# Anomaly detector report", "",
+        f"Camera `{report['camera_key']}`, frames {report['frame_hw'][0]}x{report['frame_hw'][1]}; "
+        f"threshold **{thr['value']:.4g}** by `{thr['method']}` {thr['params']} (anomalous iff score >= threshold).",
+        "",
+        "## Held-out metrics",
+    ]
+    columns_frames = ["n_frames", "n_anomalous", "precision", "recall", "f1", "auroc", "average_precision",
+                      "false_positive_rate"]
+    columns_roll = ["n_anomalous_rollouts", "n_nominal_rollouts", "tpr", "tnr", "median_delay_frames"]
+    variants = {"fine-tuned" if "dino" in report else "detector": metrics}
+    if "without_finetuning" in report:
+        variants["without fine-tuning"] = report["without_finetuning"]
+    if any("test_frames" in v for v in variants.values()):
+        lines += ["", "Frames of the validation episodes not used to pick the threshold:", ""]
+        lines += _table({k: v["test_frames"] for k, v in variants.items() if "test_frames" in v}, columns_frames)
+        lines += ["", "Rollouts (alarm = debounced, "
+                  f"{config['threshold']['debounce_n']}-of-{config['threshold']['debounce_m']}); "
+                  "TNR also on held-out nominal calibration rollouts:", ""]
+        rows = {}
+        for k, v in variants.items():
+            if "test_rollouts" in v:
+                rows[f"{k}: val test"] = v["test_rollouts"]
+            if "calibration_rollouts" in v:
+                rows[f"{k}: nominal calibration"] = v["calibration_rollouts"]
+        lines += _table(rows, columns_roll)
+        lines += ["", "## By anomaly type (held-out frames, fine-tuned detector)", ""]
+        lines += _table(metrics["test_by_type"], ["n_frames", "recall", "auroc_vs_nominal", "median_score",
+                                                  "false_positive_rate"])
+    if "calibration_frames" in metrics:
+        lines += ["", f"Nominal calibration frames: {metrics['calibration_frames']['n_frames']}, "
+                  f"false-alarm rate at the threshold {metrics['calibration_frames']['false_alarm_rate']:.4f}."]
+    lines += ["", "Threshold candidates:", ""]
+    for name, cand in metrics["candidates"].items():
+        lines.append(f"- `{name}`: {cand['value']:.4g} {cand['params']} {cand['stats']}")
+    if "dino" in report:
+        losses = report["dino"]["epoch_losses"]
+        lines += ["", f"DINO: {report['dino']['steps']} steps on {report['dino']['frames']} frames, "
+                  f"loss {losses[0]:.3f} -> {losses[-1]:.3f} (per-epoch means: {', '.join(f'{x:.3f}' for x in losses)})."]
+    lines += ["", "## Timings", ""] + [f"- {k}: {_fmt(float(v))}" for k, v in timings.items()]
+    lines += ["", "Plots: " + ", ".join(f"[{p}]({p})" for p in plots), ""]
+    (out / "report.md").write_text("\n".join(lines))

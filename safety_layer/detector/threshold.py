@@ -1,0 +1,79 @@
+"""Decision thresholds on anomaly scores. One rule everywhere: a frame is anomalous iff score >= threshold."""
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from sklearn.metrics import precision_recall_curve
+
+
+@dataclass
+class ThresholdResult:
+    value: float
+    method: str
+    params: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _as_scores(scores) -> np.ndarray:
+    scores = np.asarray(scores, dtype=np.float64).ravel()
+    if scores.size == 0:
+        raise ValueError("no scores to choose a threshold from")
+    if not np.isfinite(scores).all():
+        raise ValueError("scores contain NaN or inf")
+    return scores
+
+
+def max_f1_threshold(labels, scores) -> ThresholdResult:
+    """The score threshold with the highest frame F1 on labelled frames (the paper's rule).
+
+    NaN-safe: where precision and recall are both 0 (e.g. the top-scoring frame is nominal), F1 is 0,
+    not NaN; the paper's code took np.argmax over NaNs there and returned the maximum score.
+    """
+    scores = _as_scores(scores)
+    labels = np.asarray(labels).astype(bool).ravel()
+    if labels.shape != scores.shape:
+        raise ValueError(f"{labels.size} labels for {scores.size} scores")
+    if not labels.any():
+        raise ValueError("max-F1 needs at least one anomalous frame; use the conformal threshold instead")
+    precision, recall, thresholds = precision_recall_curve(labels, scores)
+    precision, recall = precision[:-1], recall[:-1]
+    denom = precision + recall
+    f1 = np.divide(2 * precision * recall, denom, out=np.zeros_like(denom), where=denom > 0)
+    best = int(np.argmax(f1))
+    return ThresholdResult(
+        value=float(thresholds[best]),
+        method="max_f1",
+        params={"n_frames": int(scores.size), "n_anomalous": int(labels.sum())},
+        stats={"f1": float(f1[best]), "precision": float(precision[best]), "recall": float(recall[best])},
+    )
+
+
+def conformal_threshold(nominal_scores, false_alarm_rate: float) -> ThresholdResult:
+    """Split-conformal threshold from held-out nominal scores at a stated per-frame false-alarm rate.
+
+    With n exchangeable calibration scores, the ceil((n+1)(1-alpha))-th smallest one bounds the
+    probability that a new nominal score exceeds it by alpha. The threshold sits just above that
+    score so the `>=` rule flags only strictly larger ones. Frames of one episode are correlated,
+    so the guarantee holds per frame only approximately; episodes are what should be held out.
+    """
+    scores = np.sort(_as_scores(nominal_scores))
+    if not 0.0 < false_alarm_rate < 1.0:
+        raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
+    n = scores.size
+    rank = math.ceil((n + 1) * (1.0 - false_alarm_rate))
+    if rank > n:
+        raise ValueError(
+            f"{n} calibration frames cannot certify a false-alarm rate of {false_alarm_rate}: "
+            f"need at least {math.ceil(1 / false_alarm_rate) - 1}"
+        )
+    value = float(np.nextafter(scores[rank - 1], np.inf))
+    return ThresholdResult(
+        value=value,
+        method="conformal",
+        params={"false_alarm_rate": false_alarm_rate, "n_calibration": int(n), "rank": int(rank)},
+        stats={"empirical_false_alarm_rate": float((scores >= value).mean())},
+    )

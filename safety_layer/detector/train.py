@@ -1,0 +1,266 @@
+"""The training pipeline behind `safety-train-detector`: data -> (DINO) -> bank -> threshold -> metrics.
+
+Episodes, not frames, are split: frames of one rollout are near-duplicates, so a frame-level split
+would put a test frame's twin in the bank or in the threshold's fitting set.
+"""
+
+import copy
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from safety_layer.detector.backbone import FEATURE_DIMS, build_backbone
+from safety_layer.detector.bank import MemoryBank, k_center_greedy
+from safety_layer.detector.data import FrameSet, load_frames
+from safety_layer.detector.detector import AnomalyDetector
+from safety_layer.detector.dino import DinoConfig, train_dino
+from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
+from safety_layer.detector.threshold import ThresholdResult, conformal_threshold, max_f1_threshold
+
+
+@dataclass
+class DatasetSpec:
+    repo_id: str | None = None
+    root: str | None = None
+    episodes: list[int] | None = None
+    video_backend: str = "pyav"
+
+
+@dataclass
+class BackboneConfig:
+    arch: str = "resnet18"
+    init: str = "random"  # random | imagenet | file
+    weights_path: str | None = None
+    # Side of the square network input; camera frames are resized to it.
+    image_size: int = 128
+
+
+@dataclass
+class BankConfig:
+    index: str = "exact"  # exact | flat | ivf | hnsw
+    k: int = 1
+    # Use every n-th nominal frame in the bank (consecutive frames are near-duplicates).
+    frame_stride: int = 1
+    # Cap the bank with k-center greedy coreset subsampling; None keeps every frame.
+    coreset_size: int | None = None
+    ivf_nlist: int | None = None
+    ivf_nprobe: int = 8
+    hnsw_m: int = 32
+
+
+@dataclass
+class ThresholdConfig:
+    # auto: max_f1 when labelled anomalies are available for fitting, else conformal.
+    method: str = "auto"
+    false_alarm_rate: float = 0.01
+    # Fraction of nominal episodes held out of the bank for conformal calibration and nominal TNR.
+    calibration_fraction: float = 0.2
+    # Fraction of labelled validation episodes used to pick the threshold; the rest is the test set.
+    val_fit_fraction: float = 0.5
+    debounce_n: int = 2
+    debounce_m: int = 3
+
+
+@dataclass
+class TrainDetectorConfig:
+    dataset: DatasetSpec = field(default_factory=DatasetSpec)
+    val: DatasetSpec = field(default_factory=DatasetSpec)
+    camera_key: str = "observation.images.wrist"
+    output_dir: str = "outputs/detector"
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    dino: DinoConfig = field(default_factory=DinoConfig)
+    bank: BankConfig = field(default_factory=BankConfig)
+    threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
+    # Also evaluate the same backbone without DINO fine-tuning, to measure what fine-tuning buys.
+    compare_without_finetuning: bool = True
+    device: str = "auto"
+    seed: int = 0
+    num_threads: int | None = None
+    batch_size: int = 64
+    progress: bool = True
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def split_episodes(episodes: np.ndarray, fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(rest, held_out): a random `fraction` of episodes, at least one on each side."""
+    episodes = rng.permutation(episodes)
+    n_held = min(len(episodes) - 1, max(1, round(fraction * len(episodes))))
+    return np.sort(episodes[n_held:]), np.sort(episodes[:n_held])
+
+
+def split_labelled(val: FrameSet, fit_fraction: float, rng) -> tuple[FrameSet, FrameSet]:
+    """Splits validation episodes into threshold-fitting and test sets, stratified by anomalous/nominal."""
+    anomalous_eps = np.unique(val.episode_index[val.anomaly])
+    nominal_eps = np.setdiff1d(val.episodes, anomalous_eps)
+    fit, test = [], []
+    for group in (anomalous_eps, nominal_eps):
+        if len(group) >= 2:
+            rest, held = split_episodes(group, 1.0 - fit_fraction, rng)
+            fit.extend(rest)
+            test.extend(held)
+        else:
+            fit.extend(group)
+    if not test:
+        raise ValueError("the validation set needs at least 2 episodes to keep a held-out test split")
+    return val.select_episodes(fit), val.select_episodes(test)
+
+
+def choose_threshold(cfg: ThresholdConfig, calibration_scores, fit: FrameSet | None, fit_scores) -> tuple:
+    """Returns (chosen, all computed candidates by method)."""
+    candidates: dict[str, ThresholdResult] = {}
+    if calibration_scores is not None:
+        candidates["conformal"] = conformal_threshold(calibration_scores, cfg.false_alarm_rate)
+    if fit is not None and fit.anomaly.any():
+        candidates["max_f1"] = max_f1_threshold(fit.anomaly, fit_scores)
+    method = cfg.method
+    if method == "auto":
+        method = "max_f1" if "max_f1" in candidates else "conformal"
+    if method not in candidates:
+        raise ValueError(f"threshold method {method!r} is not available: it needs "
+                         f"{'labelled anomalous validation frames' if method == 'max_f1' else 'calibration frames'}")
+    return candidates[method], candidates
+
+
+def build_detector(backbone, cfg: TrainDetectorConfig, bank_frames: FrameSet, frame_hw, device) -> tuple:
+    """Extracts bank features and builds the (optionally coreset-reduced) memory bank."""
+    probe = AnomalyDetector(
+        backbone, MemoryBank.from_raw_features(torch.zeros(2, FEATURE_DIMS[cfg.backbone.arch])),
+        arch=cfg.backbone.arch, camera_key=cfg.camera_key, frame_hw=frame_hw, image_size=cfg.backbone.image_size,
+        debounce_n=cfg.threshold.debounce_n, debounce_m=cfg.threshold.debounce_m, batch_size=cfg.batch_size,
+        device=device,
+    )
+    t0 = time.perf_counter()
+    raw = extract(probe, bank_frames.frames, cfg.progress, "bank features")
+    t_features = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bank_kwargs = dict(index_type=cfg.bank.index, k=cfg.bank.k, ivf_nlist=cfg.bank.ivf_nlist,
+                       ivf_nprobe=cfg.bank.ivf_nprobe, hnsw_m=cfg.bank.hnsw_m)
+    if cfg.bank.coreset_size is not None and cfg.bank.coreset_size < len(raw):
+        full = MemoryBank.from_raw_features(raw)
+        keep = k_center_greedy(full.features, cfg.bank.coreset_size, seed=cfg.seed)
+        bank = MemoryBank(full.features[keep], full.mean, full.std, **bank_kwargs)
+    else:
+        bank = MemoryBank.from_raw_features(raw, **bank_kwargs)
+    probe.bank = bank
+    return probe, {"bank_features_s": t_features, "bank_build_s": time.perf_counter() - t0,
+                   "bank_frames": int(len(raw)), "bank_size": len(bank)}
+
+
+def extract(det: AnomalyDetector, frames: np.ndarray, progress: bool, desc: str) -> torch.Tensor:
+    chunk = det.batch_size * 4
+    return torch.cat([det.features(frames[i : i + chunk])
+                      for i in tqdm(range(0, len(frames), chunk), desc=desc, disable=not progress)])
+
+
+def score_frames(det: AnomalyDetector, frames: FrameSet | None, progress: bool, desc: str) -> np.ndarray | None:
+    if frames is None or len(frames) == 0:
+        return None
+    return det.bank.score(extract(det, frames.frames, progress, desc)).numpy().astype(np.float32)
+
+
+def evaluate(det, cfg, calibration, val_fit, val_test) -> dict:
+    """Scores every split, picks the threshold, and computes the held-out metrics."""
+    scores = {
+        "calibration": score_frames(det, calibration, cfg.progress, "score calibration"),
+        "val_fit": score_frames(det, val_fit, cfg.progress, "score val (fit)"),
+        "val_test": score_frames(det, val_test, cfg.progress, "score val (test)"),
+    }
+    chosen, candidates = choose_threshold(cfg.threshold, scores["calibration"], val_fit, scores["val_fit"])
+    det.threshold = chosen.value
+    det.threshold_info = {"method": chosen.method, "params": chosen.params, "stats": chosen.stats,
+                          "candidates": {k: v.to_dict() for k, v in candidates.items()}}
+    n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
+    result = {"threshold": chosen.to_dict(), "candidates": {k: v.to_dict() for k, v in candidates.items()}}
+    if val_test is not None:
+        result["test_frames"] = frame_metrics(val_test.anomaly, scores["val_test"], chosen.value)
+        result["test_by_type"] = per_type_metrics(val_test.anomaly, val_test.anomaly_type, scores["val_test"],
+                                                  chosen.value, val_test.type_name)
+        result["test_rollouts"] = rollout_metrics(val_test.episode_index, val_test.anomaly, scores["val_test"],
+                                                  chosen.value, n, m)
+    if calibration is not None:
+        result["calibration_frames"] = {
+            "n_frames": int(len(calibration)),
+            "false_alarm_rate": float((scores["calibration"] >= chosen.value).mean()),
+        }
+        result["calibration_rollouts"] = rollout_metrics(
+            calibration.episode_index, None, scores["calibration"], chosen.value, n, m)
+    return {"metrics": result, "scores": scores}
+
+
+def single_frame_fps(det: AnomalyDetector, frame: np.ndarray, repeats: int = 30) -> float:
+    det.score(frame[None])
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        det.score(frame[None])
+    return repeats / (time.perf_counter() - t0)
+
+
+def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
+    """Runs the whole pipeline; returns the detector and a report dict (metrics, timings, scores)."""
+    if not cfg.dataset.repo_id and not cfg.dataset.root:
+        raise ValueError("give the nominal dataset: --dataset.repo_id=local/NAME --dataset.root=DIR")
+    if cfg.num_threads:
+        torch.set_num_threads(cfg.num_threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    device = resolve_device(cfg.device)
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+
+    t0 = time.perf_counter()
+    nominal = load_frames(cfg.dataset.repo_id or "local/nominal", cfg.dataset.root, cfg.camera_key,
+                          cfg.dataset.episodes, cfg.dataset.video_backend, cfg.progress)
+    val = None
+    if cfg.val.repo_id or cfg.val.root:
+        val = load_frames(cfg.val.repo_id or "local/val", cfg.val.root, cfg.camera_key, cfg.val.episodes,
+                          cfg.val.video_backend, cfg.progress)
+        if val.anomaly is None:
+            raise ValueError(f"validation dataset {cfg.val.root} has no per-frame 'safety.anomaly' labels")
+        if val.frames.shape[1:] != nominal.frames.shape[1:]:
+            raise ValueError(f"validation frames are {val.frames.shape[1:]}, nominal ones {nominal.frames.shape[1:]}")
+    timings["decode_s"] = time.perf_counter() - t0
+    frame_hw = tuple(nominal.frames.shape[1:3])
+
+    if len(nominal.episodes) >= 2 and cfg.threshold.calibration_fraction > 0:
+        train_eps, calib_eps = split_episodes(nominal.episodes, cfg.threshold.calibration_fraction, rng)
+        train, calibration = nominal.select_episodes(train_eps), nominal.select_episodes(calib_eps)
+    elif val is not None:
+        train, calibration = nominal, None
+    else:
+        raise ValueError("with no validation set the nominal dataset needs >= 2 episodes, so that some can be "
+                         "held out to calibrate the threshold")
+    val_fit, val_test = split_labelled(val, cfg.threshold.val_fit_fraction, rng) if val is not None else (None, None)
+    bank_frames = train.select(np.arange(len(train)) % cfg.bank.frame_stride == 0)
+
+    backbone = build_backbone(cfg.backbone.arch, cfg.backbone.init, cfg.backbone.weights_path)
+    report: dict = {"splits": {
+        "bank_episodes": train.episodes.tolist(),
+        "calibration_episodes": [] if calibration is None else calibration.episodes.tolist(),
+        "val_fit_episodes": [] if val_fit is None else val_fit.episodes.tolist(),
+        "val_test_episodes": [] if val_test is None else val_test.episodes.tolist(),
+    }}
+    if cfg.dino.enabled and cfg.compare_without_finetuning:
+        baseline, _ = build_detector(copy.deepcopy(backbone), cfg, bank_frames, frame_hw, device)
+        report["without_finetuning"] = evaluate(baseline, cfg, calibration, val_fit, val_test)["metrics"]
+    if cfg.dino.enabled:
+        report["dino"] = train_dino(backbone, FEATURE_DIMS[cfg.backbone.arch], train.frames,
+                                    cfg.backbone.image_size, cfg.dino, device, cfg.seed, cfg.progress)
+        timings["dino_s"] = report["dino"]["seconds"]
+    det, bank_timings = build_detector(backbone, cfg, bank_frames, frame_hw, device)
+    timings.update(bank_timings)
+    evaluation = evaluate(det, cfg, calibration, val_fit, val_test)
+    timings["total_train_s"] = time.perf_counter() - t_start
+    timings["single_frame_fps"] = single_frame_fps(det, nominal.frames[0])
+    report.update(metrics=evaluation["metrics"], scores=evaluation["scores"], timings=timings,
+                  val_test=val_test, camera_key=cfg.camera_key, frame_hw=list(frame_hw))
+    det.extra = {"metrics": evaluation["metrics"], "timings": timings,
+                 "training": {"dino": report.get("dino"), "backbone": vars(cfg.backbone), "seed": cfg.seed}}
+    return det, report
