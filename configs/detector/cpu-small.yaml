@@ -1,0 +1,33 @@
+# CPU default (2 cores): resnet18 from random init, DINO fine-tuned on the nominal frames at the camera's
+# 128 px; ImageNet weights cannot be downloaded offline. Target: <= 20 min training on the bowl datasets.
+camera_key: observation.images.wrist
+device: auto
+num_threads: 2
+backbone:
+  arch: resnet18
+  init: random
+  image_size: 128
+dino:
+  enabled: true
+  epochs: 10
+  batch_size: 32
+  lr: 0.001
+  n_local_views: 2
+  head_hidden_dim: 512
+  bottleneck_dim: 64
+  output_dim: 2048
+  warmup_teacher_temp: 0.04
+  teacher_temp: 0.07
+  warmup_teacher_temp_epochs: 3
+  max_frames: 3000
+bank:
+  index: exact
+  k: 1
+  frame_stride: 1
+threshold:
+  method: auto
+  false_alarm_rate: 0.01
+  calibration_fraction: 0.2
+  val_fit_fraction: 0.5
+  debounce_n: 2
+  debounce_m: 3

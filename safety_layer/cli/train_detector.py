@@ -1,0 +1,36 @@
+"""`safety-train-detector`: train the visual anomaly detector from LeRobot datasets and write its artifact.
+
+    uv run safety-train-detector --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal \
+        --val.repo_id=local/bowl_val --val.root=datasets/bowl_val --output_dir=outputs/detector \
+        [--config_path=configs/detector/cpu-small.yaml]
+"""
+
+import dataclasses
+from pathlib import Path
+
+import draccus
+
+from safety_layer.detector.report import write_report
+from safety_layer.detector.train import TrainDetectorConfig, train_detector
+
+
+def run(cfg: TrainDetectorConfig) -> Path:
+    out = Path(cfg.output_dir)
+    det, report = train_detector(cfg)
+    config = dataclasses.asdict(cfg)
+    det.extra["train_config"] = config
+    det.save_pretrained(out)
+    write_report(report, out, config)
+    return out
+
+
+@draccus.wrap()
+def main(cfg: TrainDetectorConfig) -> None:
+    out = run(cfg)
+    metrics = (out / "report.md").read_text()
+    print(metrics)
+    print(f"detector written to {out}")
+
+
+if __name__ == "__main__":
+    main()
