@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+import torch
+import torchvision
+from safetensors.torch import save_file
+
+from safety_layer.detector.backbone import build_backbone
+from safety_layer.detector.dino import DinoConfig, train_dino
+
+
+def test_imagenet_init_fails_loudly_without_weights(monkeypatch):
+    def offline(*args, **kwargs):
+        raise OSError("network is unreachable")
+
+    monkeypatch.setattr(torchvision.models.WeightsEnum, "get_state_dict", offline)
+    with pytest.raises(RuntimeError, match="could not load ImageNet weights.*backbone.init=random"):
+        build_backbone("resnet18", "imagenet")
+
+
+def test_weights_file_init_round_trips(tmp_path):
+    torch.manual_seed(0)
+    source = build_backbone("resnet18", "random").eval()
+    save_file(source.state_dict(), str(tmp_path / "trunk.safetensors"))
+    loaded = build_backbone("resnet18", "file", str(tmp_path / "trunk.safetensors")).eval()
+    x = torch.randn(2, 3, 64, 64)
+    torch.testing.assert_close(loaded(x), source(x))
+    with pytest.raises(ValueError, match="does not fit"):
+        save_file({"conv1.weight": torch.zeros(1)}, str(tmp_path / "bad.safetensors"))
+        build_backbone("resnet18", "file", str(tmp_path / "bad.safetensors"))
+    with pytest.raises(ValueError, match="unknown backbone arch"):
+        build_backbone("vgg11")
+
+
+def tiny_backbone() -> torch.nn.Module:
+    return torch.nn.Sequential(
+        torch.nn.Conv2d(3, 16, 3, stride=2), torch.nn.BatchNorm2d(16), torch.nn.ReLU(),
+        torch.nn.Conv2d(16, 32, 3, stride=2), torch.nn.ReLU(), torch.nn.AdaptiveAvgPool2d(1), torch.nn.Flatten(),
+    )
+
+
+def run_tiny_dino(backbone, feature_dim, frames, image_size, epochs, lr=1e-3):
+    cfg = DinoConfig(epochs=epochs, batch_size=16, n_local_views=2, output_dim=256, head_hidden_dim=64,
+                     bottleneck_dim=32, warmup_teacher_temp=0.04, teacher_temp=0.06, warmup_teacher_temp_epochs=2,
+                     lr=lr)
+    torch.manual_seed(0)
+    return train_dino(backbone, feature_dim, frames, image_size, cfg, torch.device("cpu"), progress=False)
+
+
+def assert_training_lowers_loss(make_backbone, feature_dim, frames, image_size, epochs):
+    """Compares against the same run with a frozen student (lr = 0): same seed, views and schedules.
+
+    The raw DINO loss can rise early on while the centre absorbs the teacher's mean (the teacher's
+    entropy grows towards log K), so "lower than at the start" is not what learning means here.
+    """
+    torch.manual_seed(0)
+    backbone = make_backbone()
+    before = next(backbone.parameters()).detach().clone()
+    trained = run_tiny_dino(backbone, feature_dim, frames, image_size, epochs)["epoch_losses"]
+    torch.manual_seed(0)
+    frozen = run_tiny_dino(make_backbone(), feature_dim, frames, image_size, epochs, lr=0.0)["epoch_losses"]
+    assert len(trained) == epochs and np.isfinite(trained).all()
+    assert trained[-1] < frozen[-1] - 0.3, (trained, frozen)
+    assert not torch.equal(next(backbone.parameters()), before)
+    assert not backbone.training  # handed back in eval mode, ready for feature extraction
+
+
+def test_tiny_dino_run_lowers_its_loss(synth_frames):
+    assert_training_lowers_loss(tiny_backbone, 32, synth_frames[0][:48], 32, epochs=3)
+
+
+@pytest.mark.slow
+def test_dino_on_resnet18_lowers_its_loss(synth_frames):
+    assert_training_lowers_loss(lambda: build_backbone("resnet18", "random"), 512, synth_frames[0][:64], 64, 4)
+
+
+def test_dino_refuses_a_warmup_that_does_nothing():
+    cfg = DinoConfig(warmup_teacher_temp=0.04, teacher_temp=0.04, warmup_teacher_temp_epochs=10)
+    with pytest.raises(ValueError, match="warm-up would do nothing"):
+        train_dino(build_backbone(), 512, np.zeros((4, 32, 32, 3), np.uint8), 32, cfg, torch.device("cpu"))

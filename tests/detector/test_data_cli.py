@@ -1,0 +1,86 @@
+import json
+
+import draccus
+import numpy as np
+import pytest
+from synth_data import features
+
+from safety_layer import AnomalyDetector
+from safety_layer.cli.train_detector import run
+from safety_layer.detector.data import load_frames
+from safety_layer.detector.train import TrainDetectorConfig, train_detector
+
+CAM = "observation.images.wrist"
+
+
+def test_load_frames_decodes_episodes_with_labels(synth_video_datasets):
+    _, val = synth_video_datasets
+    fs = load_frames("local/val", val, CAM, progress=False)
+    assert fs.frames.dtype == np.uint8 and fs.frames.shape == (64, 128, 128, 3)
+    assert fs.episodes.tolist() == [0, 1, 2, 3]
+    assert fs.type_names == ["camera_covered", "bowl_covered"]
+    # Episodes 1 and 3 are anomalous from an onset on; the labels and types line up with that.
+    assert not fs.anomaly[fs.episode_index == 0].any() and fs.anomaly[fs.episode_index == 1].any()
+    assert set(fs.anomaly_type[fs.anomaly].tolist()) == {1, 2} and (fs.anomaly_type[~fs.anomaly] == 0).all()
+    assert fs.type_name(2) == "bowl_covered" and fs.type_name(7) == "type_6"
+    # The occluder is visible in the decoded frames: anomalous frames differ from their episode's first frame.
+    ep1 = fs.episode_index == 1
+    first, occluded = fs.frames[ep1][0].astype(float), fs.frames[ep1][fs.anomaly[ep1]][0].astype(float)
+    assert np.abs(occluded - first).mean() > 5
+    only_ep2 = load_frames("local/val", val, CAM, episodes=[2], progress=False)
+    assert len(only_ep2) == 16 and (only_ep2.episode_index == 2).all()
+
+
+def test_missing_camera_key_lists_what_exists(synth_video_datasets):
+    nominal, _ = synth_video_datasets
+    with pytest.raises(KeyError, match=r"observation.images.top.*observation.images.wrist"):
+        load_frames("local/nominal", nominal, "observation.images.top", progress=False)
+    with pytest.raises(ValueError, match="not a camera"):
+        load_frames("local/nominal", nominal, "observation.state", progress=False)
+
+
+def test_empty_dataset_fails_clearly(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset.create("local/empty", fps=10, features=features(False), root=tmp_path / "empty", use_videos=False)
+    ds.finalize()
+    with pytest.raises(ValueError, match="empty"):
+        load_frames("local/empty", tmp_path / "empty", CAM, progress=False)
+
+
+def test_training_without_a_nominal_dataset_fails_clearly():
+    with pytest.raises(ValueError, match="--dataset.root"):
+        train_detector(TrainDetectorConfig())
+
+
+def test_presets_parse_with_draccus():
+    cfg = draccus.parse(TrainDetectorConfig, config_path="configs/detector/cpu-small.yaml", args=["--dino.epochs=3"])
+    assert cfg.backbone.arch == "resnet18" and cfg.backbone.init == "random" and cfg.dino.epochs == 3
+    paper = draccus.parse(TrainDetectorConfig, config_path="configs/detector/paper.yaml", args=[])
+    assert paper.backbone.arch == "resnet50" and paper.dino.output_dim == 65536
+    assert paper.dino.warmup_teacher_temp != paper.dino.teacher_temp
+
+
+def test_cli_pipeline_writes_a_loadable_artifact_and_report(synth_video_datasets, tmp_path):
+    nominal, val = synth_video_datasets
+    cfg = draccus.parse(TrainDetectorConfig, args=[
+        "--dataset.repo_id=local/nominal", f"--dataset.root={nominal}", "--val.repo_id=local/val",
+        f"--val.root={val}", f"--output_dir={tmp_path / 'det'}", "--backbone.image_size=32", "--dino.epochs=1",
+        "--dino.batch_size=16", "--dino.n_local_views=0", "--dino.output_dim=256", "--threshold.false_alarm_rate=0.25",
+        "--progress=false",
+    ])
+    out = run(cfg)
+    for name in ("backbone.safetensors", "bank.safetensors", "config.json", "report.md", "report.json",
+                 "pr_curve.png", "score_histogram.png"):
+        assert (out / name).is_file(), name
+    config = json.loads((out / "config.json").read_text())
+    assert config["threshold_info"]["method"] == "max_f1" and config["debounce"] == {"n": 2, "m": 3}
+    assert {"conformal", "max_f1"} <= set(config["threshold_info"]["candidates"])
+    report = json.loads((out / "report.json").read_text())
+    assert "without_finetuning" in report and report["dino"]["steps"] == 3
+    assert set(report["metrics"]["test_by_type"]) >= {"none"}
+    det = AnomalyDetector.from_pretrained(out, camera_key=CAM, frame_hw=(128, 128))
+    frames = load_frames("local/val", val, CAM, progress=False).frames[:4]
+    scores = det.score(frames)
+    assert scores.shape == (4,) and np.isfinite(scores).all()
+    assert det.threshold == config["threshold"]

@@ -1,0 +1,100 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from safety_layer import AnomalyDetector
+from safety_layer.detector.backbone import build_backbone
+from safety_layer.detector.bank import MemoryBank
+from safety_layer.detector.debounce import NofMDebounce
+from safety_layer.detector.preprocess import chw_float_to_hwc_uint8
+
+
+def make_detector(bank_frames, image_size=64, threshold=1.0, **kwargs) -> AnomalyDetector:
+    torch.manual_seed(0)
+    det = AnomalyDetector(
+        build_backbone("resnet18", "random"), MemoryBank.from_raw_features(torch.zeros(2, 512)),
+        arch="resnet18", camera_key="observation.images.wrist", frame_hw=bank_frames.shape[1:3],
+        image_size=image_size, threshold=threshold, **kwargs,
+    )
+    det.bank = MemoryBank.from_raw_features(det.features(bank_frames), index_type=kwargs.get("index", "exact"))
+    return det
+
+
+@pytest.fixture(scope="module")
+def detector(synth_frames):
+    bank, _, _ = synth_frames
+    return make_detector(bank)
+
+
+def test_occluded_frames_score_above_nominal_frames(detector, synth_frames):
+    _, nominal, occluded = synth_frames
+    s_nominal, s_occluded = detector.score(nominal), detector.score(occluded)
+    assert s_nominal.dtype == np.float32 and s_nominal.shape == (len(nominal),)
+    assert s_occluded.min() > s_nominal.max()
+
+
+def test_save_load_round_trip_gives_identical_scores(detector, synth_frames, tmp_path):
+    _, nominal, occluded = synth_frames
+    frames = np.concatenate([nominal, occluded])
+    detector.threshold = 12.5
+    detector.save_pretrained(tmp_path / "det")
+    loaded = AnomalyDetector.from_pretrained(tmp_path / "det")
+    np.testing.assert_array_equal(loaded.score(frames), detector.score(frames))
+    assert loaded.threshold == 12.5
+    assert loaded.camera_key == "observation.images.wrist"
+    assert (loaded.debounce_n, loaded.debounce_m) == (detector.debounce_n, detector.debounce_m)
+    np.testing.assert_array_equal(loaded.is_anomalous(frames), loaded.score(frames) >= 12.5)
+    config = json.loads((tmp_path / "det" / "config.json").read_text())
+    assert config["feature_dim"] == 512 and config["frame_hw"] == [128, 128] and config["threshold"] == 12.5
+
+
+def test_make_debouncer_uses_the_stored_window(synth_frames):
+    det = make_detector(synth_frames[0][:8], debounce_n=2, debounce_m=3)
+    debouncer = det.make_debouncer()
+    assert isinstance(debouncer, NofMDebounce) and (debouncer.n, debouncer.m) == (2, 3)
+    assert [debouncer.update(x) for x in (True, False, True, False, False)] == [False, False, True, False, False]
+
+
+def test_mismatched_checkpoints_fail_clearly(detector, tmp_path):
+    path = detector.save_pretrained(tmp_path / "det")
+    with pytest.raises(ValueError, match="camera 'observation.images.wrist', not 'observation.images.scene'"):
+        AnomalyDetector.from_pretrained(path, camera_key="observation.images.scene")
+    with pytest.raises(ValueError, match=r"expects \(128, 128\) frames, not \(96, 96\)"):
+        AnomalyDetector.from_pretrained(path, frame_hw=(96, 96))
+    with pytest.raises(ValueError, match="feature dim 512, not 2048"):
+        AnomalyDetector.from_pretrained(path, feature_dim=2048)
+    config = json.loads((path / "config.json").read_text())
+    config["feature_dim"] = 2048
+    (path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="different detectors"):
+        AnomalyDetector.from_pretrained(path)
+    with pytest.raises(FileNotFoundError, match="not a detector directory"):
+        AnomalyDetector.from_pretrained(tmp_path / "nowhere")
+
+
+def test_bad_frames_fail_with_clear_messages(detector, synth_frames):
+    frames = synth_frames[1][:2]
+    with pytest.raises(TypeError, match="uint8"):
+        detector.score(frames.astype(np.float32) / 255)
+    nan_frames = frames.astype(np.float32)
+    nan_frames[0, 0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        detector.score(nan_frames)
+    with pytest.raises(ValueError, match=r"\(B, H, W, 3\)"):
+        detector.score(frames[0])
+    with pytest.raises(ValueError, match=r"\(B, H, W, 3\)"):
+        detector.score(frames.transpose(0, 3, 1, 2))
+    with pytest.raises(ValueError, match="trained on 128x128"):
+        detector.score(frames[:, :96, :96])
+    with pytest.raises(ValueError, match="empty"):
+        detector.score(frames[:0])
+    with pytest.raises(TypeError, match="torch.Tensor"):
+        detector.score(torch.from_numpy(frames))
+
+
+def test_dataset_float_images_convert_to_the_same_uint8_frames(synth_frames):
+    frames = synth_frames[1][:3]
+    chw_float = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0
+    np.testing.assert_array_equal(chw_float_to_hwc_uint8(chw_float), frames)

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+from sklearn.metrics import precision_recall_curve
+
+from safety_layer.detector.threshold import conformal_threshold, max_f1_threshold
+
+
+def test_max_f1_picks_the_separating_score():
+    scores = np.array([1.0, 2.0, 3.0, 10.0, 11.0, 12.0])
+    labels = np.array([0, 0, 0, 1, 1, 1])
+    result = max_f1_threshold(labels, scores)
+    assert result.value == 10.0
+    assert result.stats["f1"] == pytest.approx(1.0)
+    assert ((scores >= result.value) == labels.astype(bool)).all()
+
+
+def test_max_f1_is_nan_safe_when_the_top_score_is_nominal():
+    # The paper's toy case: the highest-scoring frame is nominal, so P = R = 0 there and F1 is NaN.
+    scores = np.array([10.0, 12.0, 20.0, 31.0, 35.0, 40.0, 50.0])
+    labels = np.array([0, 0, 0, 1, 1, 1, 0])
+    precision, recall, thresholds = precision_recall_curve(labels, scores)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        naive_f1 = 2 * precision * recall / (precision + recall)
+    assert thresholds[np.argmax(naive_f1[:-1])] == 50.0  # what the paper's code returns
+    result = max_f1_threshold(labels, scores)
+    assert result.value == 31.0
+    assert result.stats["precision"] == pytest.approx(0.75) and result.stats["recall"] == pytest.approx(1.0)
+
+
+def test_max_f1_rejects_sets_without_anomalies_and_nan_scores():
+    with pytest.raises(ValueError, match="at least one anomalous"):
+        max_f1_threshold(np.zeros(4), np.arange(4.0))
+    with pytest.raises(ValueError, match="NaN"):
+        max_f1_threshold(np.array([0, 1]), np.array([0.0, np.nan]))
+
+
+@pytest.mark.parametrize("alpha", [0.01, 0.05, 0.2])
+def test_conformal_threshold_false_alarm_rate_on_fresh_nominal_scores(alpha):
+    rng = np.random.default_rng(1)
+    rates = []
+    for _ in range(200):
+        threshold = conformal_threshold(rng.gamma(2.0, 1.0, 500), alpha).value
+        rates.append((rng.gamma(2.0, 1.0, 2000) >= threshold).mean())
+    # Split conformal: E[rate] <= alpha and, for continuous scores, >= alpha - 1 / (n + 1).
+    assert alpha - 1 / 501 - 0.005 <= np.mean(rates) <= alpha + 0.005
+
+
+def test_conformal_threshold_uses_the_ge_rule_consistently():
+    scores = np.arange(1.0, 100.0)  # 99 scores
+    result = conformal_threshold(scores, 0.1)  # rank ceil(100 * 0.9) = 90 -> score 90
+    assert 90.0 < result.value < 90.0 + 1e-9
+    assert (scores >= result.value).sum() == 9
+
+
+def test_conformal_threshold_refuses_rates_the_data_cannot_certify():
+    with pytest.raises(ValueError, match="cannot certify"):
+        conformal_threshold(np.arange(50.0), 0.01)
+    with pytest.raises(ValueError, match="empty|no scores"):
+        conformal_threshold(np.array([]), 0.1)
