@@ -1,0 +1,35 @@
+"""The lerobot-train presets in configs/policy parse into the intended TrainPipelineConfig."""
+
+from pathlib import Path
+
+import draccus
+import pytest
+from lerobot.configs.train import TrainPipelineConfig
+from lerobot.utils.import_utils import register_third_party_plugins
+
+PRESETS = Path(__file__).resolve().parents[2] / "configs" / "policy"
+
+
+@pytest.mark.parametrize(
+    ("preset", "policy_type", "sizes"),
+    [
+        (
+            "octo-cpu-small.yaml",
+            "octo",
+            {"dim_model": 128, "n_layers": 3, "chunk_size": 4, "diffusion_steps": 20},
+        ),
+        (
+            "octo-small.yaml",
+            "octo",
+            {"dim_model": 384, "n_layers": 12, "n_heads": 6, "dim_feedforward": 1536},
+        ),
+        ("diffusion-cpu-small.yaml", "diffusion", {"pretrained_backbone_weights": None, "horizon": 16}),
+    ],
+)
+def test_preset_parses(preset, policy_type, sizes):
+    register_third_party_plugins()
+    config = draccus.parse(TrainPipelineConfig, config_path=str(PRESETS / preset), args=[])
+    assert config.policy.type == policy_type and config.policy.push_to_hub is False
+    assert config.dataset.root is not None and config.wandb.enable is False
+    for name, value in sizes.items():
+        assert getattr(config.policy, name) == value, name
