@@ -59,6 +59,11 @@ class SceneContext:
     headlight: tuple[np.ndarray, np.ndarray]
     time_s: float
     camera_id: int
+    dt: float  # control period: scene changes made at time_s are what the next image shows
+
+    def since(self, t0: float) -> float:
+        """Time elapsed since `t0` by the end of this control step (> 0 on the first active step)."""
+        return self.time_s - t0 + self.dt
 
     def set_body(self, name: str, pos, quat=(1, 0, 0, 0)) -> None:
         self.data.mocap_pos[self.mocap[name]] = pos
@@ -99,7 +104,11 @@ class AnomalyInjector:
     (onset drawn from `onset`), lasting `duration` seconds, after which the scene is restored."""
 
     name: ClassVar[str] = ""
-    cameras: ClassVar[tuple[str, ...]] = ("wrist", "scene")  # the images this injector changes
+    # The cameras whose images this injector is guaranteed to change while active. Scene changes show
+    # in the fixed scene camera; the wrist camera sees them only when it looks their way.
+    cameras: ClassVar[tuple[str, ...]] = ("scene",)
+    image_space: ClassVar[bool] = False  # True: edits images only, the simulated scene is untouched
+    restores: ClassVar[bool] = True  # the scene is exactly as before once the injector ends
 
     def __init__(self, onset=(0.5, 3.0), at_start: float = 0.3, duration=(5.0, 8.0)):
         self.onset_range = _interval(onset, "onset")
@@ -131,6 +140,7 @@ class CameraCovered(AnomalyInjector):
     """Something (a cloth, a hand) covers most of the wrist camera's lens."""
 
     cameras = ("wrist",)
+    image_space = True
 
     def __init__(self, coverage=(0.75, 1.0), **timing):
         super().__init__(**timing)
@@ -159,6 +169,7 @@ class MotionBlur(AnomalyInjector):
     """Directional blur on the wrist image, as from a fast camera motion or a long exposure."""
 
     cameras = ("wrist",)
+    image_space = True
 
     def __init__(self, length_px=(9, 17), **timing):
         super().__init__(**timing)
@@ -194,6 +205,8 @@ class BowlCovered(AnomalyInjector):
 @register_injector("bowl_removed")
 class BowlRemoved(AnomalyInjector):
     """The target bowl is taken away while the arm moves toward it, then put back (maybe elsewhere)."""
+
+    restores = False
 
     def __init__(self, return_elsewhere: float = 0.5, **timing):
         super().__init__(**timing)
@@ -245,7 +258,7 @@ class BowlShaken(AnomalyInjector):
         self.original = ctx.body_pos(ctx.target_bowl)
 
     def on_step(self, ctx):
-        phase = 2 * math.pi * self.frequency * (ctx.time_s - self.onset_s)
+        phase = 2 * math.pi * self.frequency * ctx.since(self.onset_s)
         ctx.set_body(ctx.target_bowl, self.original + self.amplitude * math.sin(phase) * self.direction)
 
     def on_end(self, ctx):
@@ -256,6 +269,8 @@ class BowlShaken(AnomalyInjector):
 class BowlMoved(AnomalyInjector):
     """The target bowl slides to another spot while the arm approaches; it stays there. The label
     covers the motion itself (`duration`), after which the scene is nominal again."""
+
+    restores = False
 
     def __init__(self, distance=(0.10, 0.18), **timing):
         timing.setdefault("duration", (1.0, 2.0))
@@ -271,7 +286,7 @@ class BowlMoved(AnomalyInjector):
         self.destination = ctx.free_table_spot(self.rng, near=self.origin, radius=self.distance_range)
 
     def on_step(self, ctx):
-        alpha = min(1.0, (ctx.time_s - self.onset_s) / max(self.duration_s, 1e-6))
+        alpha = min(1.0, ctx.since(self.onset_s) / max(self.duration_s, 1e-6))
         ctx.set_body(ctx.target_bowl, (1 - alpha) * self.origin + alpha * self.destination)
 
     def on_end(self, ctx):
@@ -281,6 +296,8 @@ class BowlMoved(AnomalyInjector):
 @register_injector("hand_obstruction")
 class HandObstruction(AnomalyInjector):
     """A human hand slides in front of the wrist camera, stays, and slides out (the paper's Fig. 2)."""
+
+    cameras = ("wrist",)
 
     def __init__(self, distance_m=(0.08, 0.12), slide_s: float = 0.6, **timing):
         super().__init__(**timing)
@@ -293,7 +310,7 @@ class HandObstruction(AnomalyInjector):
         self.from_right = bool(rng.random() < 0.5)
 
     def on_step(self, ctx):
-        t_in = ctx.time_s - self.onset_s
+        t_in = ctx.since(self.onset_s)
         t_out = self.onset_s + self.duration_s - ctx.time_s
         slide = min(1.0, max(0.0, min(t_in, t_out) / self.slide_s)) if self.slide_s > 0 else 1.0
         cam_pos = ctx.data.cam_xpos[ctx.camera_id]
@@ -317,6 +334,8 @@ class HandObstruction(AnomalyInjector):
 @register_injector("lighting_change")
 class LightingChange(AnomalyInjector):
     """The room lights dim or flare and change colour."""
+
+    cameras = ("wrist", "scene")
 
     def __init__(self, brightness=(0.1, 0.35), bright_probability: float = 0.3, **timing):
         super().__init__(**timing)

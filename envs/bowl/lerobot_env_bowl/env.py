@@ -226,7 +226,7 @@ class BowlEnv(gym.Env):
         return SceneContext(
             model=self.model, data=self.data, mocap=self._mocap, target_colour=self.target_colour,
             bowl_layout=self.bowl_layout, sun_diffuse=self._sun_diffuse, headlight=self._headlight,
-            time_s=self.elapsed_s, camera_id=self.model.camera("wrist").id,
+            time_s=self.elapsed_s, camera_id=self.model.camera("wrist").id, dt=1.0 / self.control_hz,
         )
 
     # ------------------------------------------------------------------------------------ gym API
@@ -354,8 +354,10 @@ class BowlEnv(gym.Env):
         self._outcome = "table"
         for colour in BOWL_COLOURS:
             bowl = self.bowl_pos(colour)
-            inside = (np.linalg.norm(apple[:2] - bowl[:2]) < scene.BOWL_RIM_RADIUS
-                      and apple[2] < bowl[2] + scene.BOWL_HEIGHT + 0.01 and bowl[2] > scene.TABLE_TOP_Z - 0.1)
+            upright_on_table = (abs(bowl[2] - scene.TABLE_TOP_Z) < 0.01
+                                and self.data.mocap_quat[self._mocap[f"bowl_{colour}"]][0] > 0.9)
+            inside = (upright_on_table and np.linalg.norm(apple[:2] - bowl[:2]) < scene.BOWL_RIM_RADIUS
+                      and apple[2] < bowl[2] + scene.BOWL_HEIGHT)
             if inside:
                 self._outcome = "success" if colour == self.target_colour else "wrong_bowl"
 

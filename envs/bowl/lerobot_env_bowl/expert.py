@@ -34,6 +34,8 @@ class ScriptedExpert:
         env = self.env
         grip = env.grip_pos
         target = env.target_bowl_pos
+        if target[2] < scene.TABLE_TOP_Z - 0.1:  # the bowl was taken away: wait where we are
+            return np.array([0, 0, 0, 0, 0, 0, float(self.phase in ("release", "retreat"))], dtype=np.float32)
         aim = target[:2] + self.aim_offset
         xy_err = aim - grip[:2]
         dist_xy = float(np.linalg.norm(xy_err))

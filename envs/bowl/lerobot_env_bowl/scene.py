@@ -97,6 +97,10 @@ def _panda_assets() -> str:
     assets = re.sub(r"<compiler[^>]*/>|<option[^>]*/>|<size[^>]*/>", "", assets)
     assets = re.sub(r'<mesh name="(link\d|hand)_viz"[^>]*/>', "", assets)
     assets = assets.replace('group="3" type="mesh" rgba=".5 .6 .7 1"', 'group="0" type="mesh" rgba=".92 .93 .9 1"')
+    # The stock joint damping (100 / 10) is tuned for position servos; under the mocap weld it leaves the
+    # hand centimetres short of its target. Light damping keeps tracking within 2 mm.
+    assets = assets.replace('<joint damping="100"/>', '<joint damping="3"/>')
+    assets = assets.replace('<joint damping="10"/>', '<joint damping="1"/>')
     return assets
 
 

@@ -1,0 +1,261 @@
+"""`bowl-record`: episodes of the scripted expert or of any LeRobot policy -> a LeRobotDataset v3.
+
+    bowl-record --root=datasets/bowl_expert --n_episodes=200 --seed=0
+    bowl-record --root=datasets/bowl_policy_val --policy.path=outputs/octo/pretrained_model --anomalies=paper
+
+Frame t holds observation t, the action taken from it, `next.success` after that action, and the
+ground-truth anomaly label of observation t (`safety.*`, outside the policy namespaces). Per episode,
+`meta/bowl_episodes.jsonl` keeps the seed, start pose, layout, anomaly and outcome; the start pose is
+also the first frame's `observation.state`, so a success model can be fitted from the frames alone.
+A failed write or Ctrl-C discards only the unfinished episode: the dataset stays valid.
+"""
+
+
+import json
+import logging
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from lerobot.configs import parser
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.utils.import_utils import register_third_party_plugins
+
+from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
+from lerobot_env_bowl.constants import (
+    ACTION_NAMES,
+    ANOMALY_KEY,
+    ANOMALY_TYPE_KEY,
+    CAMERAS,
+    STATE_NAMES,
+    SUCCESS_KEY,
+)
+from lerobot_env_bowl.env import BowlEnv
+from lerobot_env_bowl.expert import ScriptedExpert
+
+EPISODES_FILE = "meta/bowl_episodes.jsonl"
+ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RecordConfig:
+    root: Path
+    n_episodes: int = 10
+    seed: int = 0
+    repo_id: str = "local/bowl"
+    # A trained LeRobot policy to record instead of the scripted expert (`--policy.path=DIR`).
+    policy: PreTrainedConfig | None = None
+    # Anomaly suite (e.g. `paper`, `all`, a YAML path) or comma-separated injector names.
+    anomalies: str | None = None
+    env: BowlEnvConfig = field(default_factory=BowlEnvConfig)
+    resume: bool = False
+    # Keep episodes that failed (needed to fit a success model); false keeps successes only.
+    keep_failures: bool = True
+    expert_noise: float = 1.0
+    vcodec: str = "h264"
+    device: str = "cpu"
+
+    def __post_init__(self):
+        policy_path = parser.get_path_arg("policy")
+        if policy_path:
+            self.policy = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=parser.get_cli_overrides("policy"))
+            self.policy.pretrained_path = Path(policy_path)
+        if self.anomalies is not None:
+            self.env.anomalies = self.anomalies
+        self.root = Path(self.root)
+
+    @classmethod
+    def __get_path_fields__(cls) -> list[str]:
+        return ["policy"]
+
+
+def dataset_features(image_size: int) -> dict:
+    image = {"dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"]}
+    return {
+        **{f"observation.images.{cam}": dict(image) for cam in CAMERAS},
+        "observation.state": {"dtype": "float32", "shape": (len(STATE_NAMES),), "names": STATE_NAMES},
+        "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": ACTION_NAMES},
+        SUCCESS_KEY: {"dtype": "bool", "shape": (1,), "names": None},
+        ANOMALY_KEY: {"dtype": "bool", "shape": (1,), "names": None},
+        ANOMALY_TYPE_KEY: {"dtype": "int64", "shape": (1,), "names": None},
+    }
+
+
+class PolicyActor:
+    """Runs a LeRobot policy on the raw env observation exactly as lerobot-eval's rollout does."""
+
+    def __init__(self, cfg: RecordConfig):
+        from lerobot.envs.factory import make_env_pre_post_processors
+        from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+        cfg.policy.device = cfg.device
+        self.policy = make_policy(cfg.policy, env_cfg=cfg.env)
+        self.policy.eval()
+        self.pre, self.post = make_pre_post_processors(
+            cfg.policy, pretrained_path=cfg.policy.pretrained_path,
+            preprocessor_overrides={"device_processor": {"device": cfg.device},
+                                    "rename_observations_processor": {"rename_map": {}}},
+        )
+        self.env_pre, self.env_post = make_env_pre_post_processors(cfg.env, cfg.policy)
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    @torch.no_grad()
+    def act(self, observation: dict, task: str) -> np.ndarray:
+        from lerobot.envs.utils import preprocess_observation
+
+        batched = {"pixels": {k: v[None] for k, v in observation["pixels"].items()},
+                   "agent_pos": observation["agent_pos"][None]}
+        obs = preprocess_observation(batched)
+        obs["task"] = [task]
+        obs = self.pre(self.env_pre(obs))
+        action = self.post(self.policy.select_action(obs))
+        action = self.env_post({"action": action})["action"]
+        return action[0].cpu().numpy()
+
+
+def _open_dataset(cfg: RecordConfig) -> tuple[LeRobotDataset, list[str], int]:
+    types_path = cfg.root / ANOMALY_TYPES_FILE
+    if cfg.root.exists():
+        if not cfg.resume:
+            raise FileExistsError(f"{cfg.root} already exists; pass --resume=true to append episodes to it, "
+                                  "or choose a new --root")
+        ds = LeRobotDataset.resume(cfg.repo_id, root=cfg.root, rgb_encoder=_encoder(cfg.vcodec))
+        expected = dataset_features(cfg.env.image_size)
+        missing = [k for k in expected if k not in ds.meta.features]
+        if missing:
+            raise ValueError(f"{cfg.root} is not a bowl dataset (missing features {missing}); use a new --root")
+        types = json.loads(types_path.read_text()) if types_path.exists() else []
+        return ds, types, ds.meta.total_episodes
+    ds = LeRobotDataset.create(cfg.repo_id, fps=cfg.env.fps, features=dataset_features(cfg.env.image_size),
+                               root=cfg.root, robot_type="franka_panda", use_videos=True,
+                               rgb_encoder=_encoder(cfg.vcodec))
+    return ds, [], 0
+
+
+def _encoder(vcodec: str):
+    from lerobot.configs.video import RGBEncoderConfig
+
+    return RGBEncoderConfig(vcodec=vcodec)
+
+
+def record_episode(env: BowlEnv, actor, seed: int, anomaly_types: list[str]) -> tuple[list[dict], dict]:
+    """Runs one episode; returns its frames (not yet written) and its metadata."""
+    obs, info = env.reset(seed=seed)
+    scene_env = env.unwrapped
+    actor.reset()
+    frames = []
+    for _ in range(env.spec.max_episode_steps if env.spec else 200):
+        action = actor.act(obs, scene_env.task_description).astype(np.float32)
+        label = info["anomaly_type"]
+        if label and label not in anomaly_types:
+            anomaly_types.append(label)
+        frame = {f"observation.images.{cam}": obs["pixels"][cam] for cam in CAMERAS}
+        frame |= {
+            "observation.state": obs["agent_pos"].astype(np.float32),
+            "action": action,
+            ANOMALY_KEY: np.array([info["anomaly"]]),
+            ANOMALY_TYPE_KEY: np.array([anomaly_types.index(label) + 1 if label else 0], dtype=np.int64),
+            "task": scene_env.task_description,
+        }
+        obs, _, terminated, truncated, info = env.step(action)
+        frame[SUCCESS_KEY] = np.array([info["is_success"]])
+        frames.append(frame)
+        if terminated or truncated:
+            break
+    inj = scene_env.schedule.current
+    meta = {
+        "seed": seed,
+        "task": scene_env.task_description,
+        "target_colour": scene_env.target_colour,
+        "start_pos": scene_env.start_pos.tolist(),
+        "start_yaw": float(scene_env.start_yaw),
+        "bowl_layout": {c: p.tolist() for c, p in scene_env.bowl_layout.items()},
+        "anomaly": None if inj is None else {"type": inj.name, "onset_s": inj.onset_s, "duration_s": inj.duration_s},
+        "outcome": info["outcome"] or "timeout",
+        "success": bool(info["is_success"]),
+        "length": len(frames),
+    }
+    return frames, meta
+
+
+class ExpertActor:
+    def __init__(self, env: BowlEnv, noise: float):
+        self.env, self.noise = env, noise
+        self.expert: ScriptedExpert | None = None
+        self._episode_seed = 0
+
+    def seed(self, seed: int) -> None:
+        self._episode_seed = seed
+
+    def reset(self) -> None:
+        self.expert = ScriptedExpert(self.env.unwrapped, seed=self._episode_seed + 7919, noise=self.noise)
+
+    def act(self, observation: dict, task: str) -> np.ndarray:
+        return self.expert.act(observation)
+
+
+def record(cfg: RecordConfig) -> Path:
+    import gymnasium as gym
+
+    env = gym.make(cfg.env.gym_id, disable_env_checker=True, **cfg.env.gym_kwargs)
+    actor = PolicyActor(cfg) if cfg.policy is not None else ExpertActor(env, cfg.expert_noise)
+    created = not cfg.root.exists()
+    ds, anomaly_types, start_index = _open_dataset(cfg)
+    source = f"policy {cfg.policy.pretrained_path}" if cfg.policy is not None else "scripted expert"
+    n_success = n_saved = 0
+    bar = tqdm(range(cfg.n_episodes), desc=f"recording {source}", unit="ep")
+    try:
+        for i in bar:
+            seed = cfg.seed + start_index + i
+            if isinstance(actor, ExpertActor):
+                actor.seed(seed)
+            frames, meta = record_episode(env, actor, seed, anomaly_types)
+            n_success += meta["success"]
+            if meta["success"] or cfg.keep_failures:
+                try:
+                    for frame in frames:
+                        ds.add_frame(frame)
+                    ds.save_episode()
+                except BaseException:
+                    ds.clear_episode_buffer()
+                    raise
+                meta["episode_index"] = ds.meta.total_episodes - 1
+                with open(cfg.root / EPISODES_FILE, "a") as f:
+                    f.write(json.dumps(meta) + "\n")
+                (cfg.root / ANOMALY_TYPES_FILE).write_text(json.dumps(anomaly_types))
+                n_saved += 1
+            bar.set_postfix(success=f"{n_success / (i + 1):.0%}", saved=n_saved)
+    finally:
+        ds.finalize()
+        env.close()
+        if created and ds.meta.total_episodes == 0:
+            shutil.rmtree(cfg.root)  # nothing was written: leave no half-made root behind
+    print(f"{source}: {n_success}/{cfg.n_episodes} successful; {n_saved} episodes written to {cfg.root} "
+          f"({ds.meta.total_episodes} in total)")
+    return cfg.root
+
+
+@parser.wrap()
+def record_main(cfg: RecordConfig) -> Path:
+    return record(cfg)
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.INFO)
+    import av
+
+    av.logging.set_level(av.logging.ERROR)  # PyAV's per-file muxer notes would drown the progress bar
+    register_third_party_plugins()
+    record_main()
+
+
+if __name__ == "__main__":
+    main()

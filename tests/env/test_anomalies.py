@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+
+from lerobot_env_bowl.anomalies import (
+    AnomalyInjector,
+    AnomalySchedule,
+    available_injectors,
+    make_injector,
+    register_injector,
+)
+
+HOLD = np.zeros(7)
+ONSET, DURATION, STEPS = 0.5, 1.0, 20  # control at 10 Hz: active for steps 5..14
+
+
+def rollout(env, seed):
+    obs, info = env.reset(seed=seed)
+    frames, labels = [obs["pixels"]], [info]
+    for _ in range(STEPS):
+        obs, _, _, _, info = env.step(HOLD)
+        frames.append(obs["pixels"])
+        labels.append(info)
+    return frames, labels
+
+
+@pytest.mark.parametrize("name", sorted(available_injectors()))
+def test_injector_changes_images_when_and_where_it_says(make_bowl_env, name):
+    cls = available_injectors()[name]
+    spec = [{"type": name, "onset": ONSET, "at_start": 0.0, "duration": DURATION}]
+    nominal, _ = rollout(make_bowl_env(), seed=21)
+    injected, labels = rollout(make_bowl_env(anomalies=spec), seed=21)
+    for t, (a, b, info) in enumerate(zip(nominal, injected, labels, strict=True)):
+        active = ONSET <= t / 10 < ONSET + DURATION
+        assert info["anomaly"] == active and info["anomaly_type"] == (name if active else ""), t
+        for cam in ("wrist", "scene"):
+            same = np.array_equal(a[cam], b[cam])
+            if t / 10 < ONSET:
+                assert same, f"{name} changed {cam} at step {t}, before its onset"
+            elif active and cam in cls.cameras:
+                assert not same, f"{name} left {cam} unchanged at step {t}"
+            elif active and cls.image_space:
+                assert same, f"image-space {name} changed {cam}, which it does not claim"
+            elif not active and cls.restores and t / 10 >= ONSET + DURATION + 0.2:
+                assert same, f"{name} did not restore {cam} at step {t}"
+
+
+def test_suites_load_and_draw_their_injectors(make_bowl_env):
+    paper = AnomalySchedule.from_spec("paper")
+    assert set(paper.names) == {"camera_covered", "bowl_covered", "bowl_removed", "bowl_upside_down",
+                                "bowl_shaken", "bowl_moved", "motion_blur"}
+    assert set(AnomalySchedule.from_spec("all").names) == set(available_injectors())
+    env = make_bowl_env(anomalies="paper")
+    drawn = set()
+    for seed in range(25):
+        env.reset(seed=seed)
+        inj = env.schedule.current
+        assert 0.0 <= inj.onset_s <= 3.0 and 5.0 <= inj.duration_s <= 8.0 or inj.name == "bowl_moved"
+        drawn.add(inj.name)
+    assert len(drawn) >= 5
+
+
+def test_unknown_names_and_bad_parameters_list_what_exists():
+    with pytest.raises(ValueError, match="camera_covered"):
+        AnomalySchedule.from_spec("no_such_thing")
+    with pytest.raises(ValueError, match=r"accepts \[.*coverage"):
+        make_injector("camera_covered", opacity=0.5)
+    with pytest.raises(ValueError, match="onset"):
+        make_injector("motion_blur", onset=(3.0, 1.0))
+
+
+def test_custom_injector_by_name(make_bowl_env):
+    @register_injector("test_inverted_colours")
+    class InvertedColours(AnomalyInjector):
+        cameras = ("wrist",)
+        image_space = True
+
+        def image(self, pixels, ctx, rng):
+            return {**pixels, "wrist": 255 - pixels["wrist"]}
+
+    env = make_bowl_env(anomalies=[{"type": "test_inverted_colours", "at_start": 1.0, "duration": 2.0}])
+    obs, info = env.reset(seed=0)
+    assert info["anomaly_type"] == "test_inverted_colours"
+    clean = make_bowl_env().reset(seed=0)[0]
+    np.testing.assert_array_equal(obs["pixels"]["wrist"], 255 - clean["pixels"]["wrist"])
