@@ -30,6 +30,9 @@ def test_forward_loss_and_sampled_action_shapes():
     loss, info = policy.forward(batch)
     assert loss.ndim == 0 and torch.isfinite(loss) and info["loss"] == pytest.approx(loss.item())
     loss.backward()
+    torch.manual_seed(0)
+    per_sample, _ = policy.forward(batch, reduction="none")
+    assert per_sample.shape == (4,) and torch.isfinite(per_sample).all()
 
     policy.eval()
     observation = pre(raw_observation(batch_size=3))

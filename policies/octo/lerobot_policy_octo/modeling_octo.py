@@ -172,8 +172,11 @@ class DiffusionActionHead(nn.Module):
         time = self.time_encoder(self.time_features(t.float()))
         return self.score_net(torch.cat([time, readout, noisy_actions], dim=-1))
 
-    def loss(self, readout: Tensor, actions: Tensor, mask: Tensor) -> Tensor:
-        """Masked epsilon-MSE; readout (B, W, D), actions (B, W, chunk, A), mask (B, W, chunk)."""
+    def loss(self, readout: Tensor, actions: Tensor, mask: Tensor, reduction: str = "mean") -> Tensor:
+        """Masked epsilon-MSE; readout (B, W, D), actions (B, W, chunk, A), mask (B, W, chunk).
+
+        ``reduction="none"`` gives one loss per sample (B,), for LeRobot's sample weighting.
+        """
         x0 = actions.clamp(-self.max_action, self.max_action).flatten(-2)
         t = torch.randint(0, self.steps, x0.shape[:-1], device=x0.device)
         noise = torch.randn_like(x0)
@@ -181,6 +184,8 @@ class DiffusionActionHead(nn.Module):
         noisy = alpha_hat.sqrt() * x0 + (1 - alpha_hat).sqrt() * noise
         error = (self.predict_noise(readout, noisy, t) - noise) ** 2
         weights = mask[..., None].expand(*mask.shape, self.chunk_shape[1]).flatten(-2).float()
+        if reduction == "none":
+            return (error * weights).sum(dim=(1, 2)) / weights.sum(dim=(1, 2)).clamp(min=1.0)
         return (error * weights).sum() / weights.sum().clamp(min=1.0)
 
     def sample(self, readout: Tensor, noise: Tensor | None = None) -> Tensor:
@@ -401,13 +406,18 @@ class OctoPolicy(PreTrainedPolicy):
         mask = valid.unfold(1, cfg.chunk_size, 1) & step_valid[:, :, None]
         return chunks, mask
 
-    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        """Diffusion loss over every history step's readout (as Octo), masking padded steps and actions."""
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
+        """Diffusion loss over every history step's readout (as Octo), masking padded steps and actions.
+
+        ``reduction="none"`` returns per-sample losses (B,) for lerobot-train's sample weighting.
+        """
+        if reduction not in ("mean", "none"):
+            raise ValueError(f"`reduction` must be 'mean' or 'none', got {reduction!r}.")
         batch, step_valid = windowed(batch, self.observation_keys, self.config.n_obs_steps)
         readout = self.model.encode(batch, step_valid)["readout"]
         chunks, mask = self._chunks_and_masks(batch, step_valid)
-        loss = self.model.head.loss(readout, chunks, mask)
-        return loss, {"loss": loss.item()}
+        loss = self.model.head.loss(readout, chunks, mask, reduction)
+        return loss, {"loss": loss.mean().item()}
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
