@@ -76,10 +76,10 @@ def _rate(k: int, n: int) -> dict:
             "ci95_pc": [100.0 * b for b in wilson_interval(k, n)]}
 
 
-def resolve_preset(cfg: SafetyEvalPipelineConfig) -> SafetyLayerConfig:
-    candidates = ([cfg.safety_preset] if cfg.safety_preset else
-                  [Path("configs/safety") / f"{cfg.env.type}.yaml",
-                   REPO_ROOT / "configs/safety" / f"{cfg.env.type}.yaml"])
+def resolve_preset(env_type: str, preset: Path | None = None) -> SafetyLayerConfig:
+    """The layer config from `preset`, else configs/safety/<env_type>.yaml (cwd first, then this repo)."""
+    candidates = ([preset] if preset else
+                  [Path("configs/safety") / f"{env_type}.yaml", REPO_ROOT / "configs/safety" / f"{env_type}.yaml"])
     for path in candidates:
         if Path(path).is_file():
             return draccus.parse(SafetyLayerConfig, config_path=path, args=[])
@@ -241,7 +241,7 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         logging.warning("safety-eval runs episodes one at a time (the layer judges one env's frames); "
                         "eval.batch_size=%d is ignored", cfg.eval.batch_size)
     set_seed(cfg.seed)
-    layer_cfg = resolve_preset(cfg)
+    layer_cfg = resolve_preset(cfg.env.type, cfg.safety_preset)
     layer_cfg.detection = cfg.safety
     envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)
     env = next(iter(next(iter(envs.values())).values()))

@@ -15,6 +15,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.envs.configs import EnvConfig
+from lerobot.envs.utils import preprocess_observation
 from lerobot.optim.optimizers import AdamConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.processor import (
@@ -26,6 +27,8 @@ from lerobot.processor import (
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import nn
+
+from safety_layer.recovery.ladder import RobotLayoutConfig
 
 GOAL = np.array([0.50, 0.00, 0.30])
 ENV_TYPE = "_safety_reach_test"
@@ -189,3 +192,17 @@ def save_checkpoint(directory: Path) -> Path:
     for pipeline in make_processors():
         pipeline.save_pretrained(directory)
     return directory
+
+
+LAYOUT = RobotLayoutConfig(ee_pos_state_indices=[0, 1, 2], translation_action_indices=[0, 1, 2],
+                           gripper_action_index=3, action_dim=4, max_translation_per_step=0.03, fps=10.0,
+                           workspace_low=[0.2, -0.3, 0.1], workspace_high=[0.8, 0.3, 0.5])
+
+
+def lerobot_obs(env_obs):
+    """What lerobot-eval's rollout hands the policy: batched, float CHW images, plus the task."""
+    batched = {"agent_pos": env_obs["agent_pos"][None],
+               "pixels": {k: v[None] for k, v in env_obs["pixels"].items()}}
+    obs = preprocess_observation(batched)
+    obs["task"] = ["reach the goal"]
+    return obs

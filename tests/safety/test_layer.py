@@ -6,24 +6,10 @@ import numpy as np
 import pytest
 import torch
 from conftest import BrightnessScorer
-from lerobot.envs.utils import preprocess_observation
-from reach_kit import ReachEnv, make_policy, make_processors
+from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
 from safety_layer.layer import SafetyLayer, SafetyLayerConfig
-from safety_layer.recovery.ladder import RecoveryConfig, RobotLayoutConfig, Stage
-
-LAYOUT = RobotLayoutConfig(ee_pos_state_indices=[0, 1, 2], translation_action_indices=[0, 1, 2],
-                           gripper_action_index=3, action_dim=4, max_translation_per_step=0.03, fps=10.0,
-                           workspace_low=[0.2, -0.3, 0.1], workspace_high=[0.8, 0.3, 0.5])
-
-
-def lerobot_obs(env_obs):
-    """What lerobot-eval's rollout hands the policy: batched, float CHW images, plus the task."""
-    batched = {"agent_pos": env_obs["agent_pos"][None],
-               "pixels": {k: v[None] for k, v in env_obs["pixels"].items()}}
-    obs = preprocess_observation(batched)
-    obs["task"] = ["reach the goal"]
-    return obs
+from safety_layer.recovery.ladder import RecoveryConfig, Stage
 
 
 def make_layer(detector=None, detection=True, policy=None, **cfg):

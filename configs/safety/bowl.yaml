@@ -1,0 +1,30 @@
+# Safety-layer preset for the bowl scene (lerobot_env_bowl): read by safety-eval for --env.type=bowl.
+# observation.state = [ee_x, ee_y, ee_z, ee_roll, ee_pitch, ee_yaw, gripper_opening, joint_1..7];
+# action = [dx, dy, dz, droll, dpitch, dyaw, gripper], translations clipped to +-0.03 m per step.
+layout:
+  ee_pos_state_indices: [0, 1, 2]
+  translation_action_indices: [0, 1, 2]
+  gripper_action_index: 6
+  action_dim: 7
+  max_translation_per_step: 0.03
+  fps: 10.0
+  workspace_low: [0.25, -0.30, 0.10]
+  workspace_high: [0.70, 0.30, 0.45]
+gripper:
+  window: 5
+  open_votes: 3
+  open_threshold: 0.5
+  open_value: 1.0
+  closed_value: 0.0
+  enabled: true
+recovery:
+  er1_hold_s: 4.5
+  er2_sigma_d: 0.02
+  settle_s: 0.5
+  position_tolerance: 0.005
+  move_timeout_s: 3.0
+  max_resets: 2
+  seed: 0
+state_key: observation.state
+frame_shape: [128, 128, 3]
+detector_latency_budget_s: 0.5
