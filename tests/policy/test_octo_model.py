@@ -56,6 +56,22 @@ def test_execution_modes_replan_as_configured(execution):
     assert len(calls) == (2 if execution == "receding_horizon" else 4)
 
 
+def test_attention_rules_match_octo_block_causal_masking():
+    from lerobot_policy_octo.modeling_octo import block_causal_attention_rules
+
+    # Layout: task T, then (obs o0, readout r0), (obs o1, readout r1).
+    allowed = block_causal_attention_rules(n_task=1, n_obs=1, n_steps=2).int().tolist()
+    expected = [
+        # T  o0 r0 o1 r1   (keys)
+        [1, 0, 0, 0, 0],  # T
+        [1, 1, 0, 0, 0],  # o0
+        [1, 1, 1, 0, 0],  # r0
+        [1, 1, 0, 1, 0],  # o1
+        [1, 1, 0, 1, 1],  # r1
+    ]
+    assert allowed == expected
+
+
 def test_future_observations_do_not_change_earlier_readouts_and_readouts_change_nothing():
     policy, pre, _ = build(n_obs_steps=2)
     policy.eval()

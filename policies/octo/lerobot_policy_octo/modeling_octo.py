@@ -25,13 +25,13 @@ class CheckpointMismatchError(ValueError):
     """A checkpoint's tensors do not fit the architecture its config describes."""
 
 
-def block_causal_attention_rules(n_task: int, n_obs: int, n_steps: int) -> tuple[Tensor, Tensor, Tensor]:
+def block_causal_attention_rules(n_task: int, n_obs: int, n_steps: int) -> Tensor:
     """Octo's attention rules for the layout ``[task] + [obs(t), readout(t)] * n_steps``.
 
-    Returns ``allowed`` (S, S; True where query i may attend key j) and each token's group and
-    timestep. Task sees task; observations see task and observations at the same or earlier
-    steps; a readout sees task, observations up to its step and itself; nothing attends to a
-    readout from outside, so the head never feeds back into the backbone.
+    Returns ``allowed`` (S, S), True where query i may attend key j. Task sees task; observations
+    see task and observations at the same or earlier steps; a readout sees task, observations up
+    to its step and itself; nothing attends to a readout from outside, so the head never feeds
+    back into the backbone.
     """
     group = [TASK] * n_task
     step = [-1] * n_task
@@ -44,7 +44,7 @@ def block_causal_attention_rules(n_task: int, n_obs: int, n_steps: int) -> tuple
     sees_task = k_group == TASK
     sees_past_obs = (q_group != TASK) & (k_group == OBS) & (k_step <= q_step)
     sees_own_readout = (q_group == READOUT) & (k_group == READOUT) & (k_step == q_step)
-    return sees_task | sees_past_obs | sees_own_readout, group_t, step_t
+    return sees_task | sees_past_obs | sees_own_readout
 
 
 class SmallStem(nn.Module):
@@ -235,12 +235,8 @@ class OctoModel(nn.Module):
         self.head = DiffusionActionHead(config, action_dim)
 
         self.n_obs_tokens = len(config.camera_keys) * tokens_per_camera + int(config.use_proprio)
-        allowed, group, step = block_causal_attention_rules(
-            config.language_max_length, self.n_obs_tokens, window
-        )
+        allowed = block_causal_attention_rules(config.language_max_length, self.n_obs_tokens, window)
         self.register_buffer("rules", allowed, persistent=False)
-        self.register_buffer("token_group", group, persistent=False)
-        self.register_buffer("token_step", step, persistent=False)
 
     def resize(self, images: Tensor) -> Tensor:
         """(..., 3, H, W) -> (..., 3, S, S) at the policy's input size (antialiased downscale)."""
