@@ -156,6 +156,7 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "anomaly_types": sorted(types), "gt_anomalous": onset is not None, "gt_onset_step": onset,
         "first_alarm_step": first_alarm, "detection_delay_steps": delay,
         "false_alarm_steps": int(sum(a and not g for a, g in zip(alarms, labels, strict=False))),
+        "gt_nominal_steps": int(sum(not g for g in labels)),
         "stages_run": stages_run, "last_stage": stages_run[-1] if stages_run else None,
         "stage_attempts": {s.name: ladder.attempts[s] - attempts0[s] for s in STAGES} if ladder else {},
         "gave_up": any(r.stage == Stage.GIVE_UP for r in records),
@@ -185,6 +186,8 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
                             for s in STAGES},
         "false_alarms_nominal_episodes": _rate(sum(e["first_alarm_step"] is not None for e in nominal),
                                                len(nominal)),
+        "false_alarm_frames": _rate(sum(e["false_alarm_steps"] for e in episodes),
+                                    sum(e["gt_nominal_steps"] for e in episodes)),
         "detected_anomalous_episodes": _rate(sum(e["detection_delay_steps"] is not None for e in anomalous),
                                              len(anomalous)),
         "detection_delay_steps": {"values": delays, "mean": float(np.mean(delays)) if delays else None,
@@ -243,6 +246,18 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
     set_seed(cfg.seed)
     layer_cfg = resolve_preset(cfg.env.type, cfg.safety_preset)
     layer_cfg.detection = cfg.safety
+    success_model = None
+    if cfg.safety and detector is None:
+        from safety_layer.detector import AnomalyDetector
+
+        if cfg.detector.path is None:
+            raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
+        detector = AnomalyDetector.from_pretrained(cfg.detector.path)
+    if cfg.safety and cfg.success_model.path is not None:
+        success_model = SuccessModel.load(cfg.success_model.path)
+    elif cfg.safety and layer_cfg.recovery.max_resets > 0:
+        raise ValueError("--safety=true with ER3 needs --success_model.path=DIR (fit one with "
+                         "safety-fit-success-model), or a preset with recovery.max_resets: 0")
     envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)
     env = next(iter(next(iter(envs.values())).values()))
     max_steps = int(env.call("_max_episode_steps")[0])
@@ -256,15 +271,6 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
                                 "rename_observations_processor": {"rename_map": cfg.rename_map}})
     env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
 
-    success_model = None
-    if cfg.safety and detector is None:
-        from safety_layer.detector import AnomalyDetector
-
-        if cfg.detector.path is None:
-            raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
-        detector = AnomalyDetector.from_pretrained(cfg.detector.path)
-    if cfg.safety and cfg.success_model.path is not None:
-        success_model = SuccessModel.load(cfg.success_model.path)
     layer = SafetyLayer.build(policy, preprocessor, postprocessor, layer_cfg, detector if cfg.safety else None,
                               success_model)
     action_names = [str(i) for i in range(layer_cfg.layout.action_dim)]

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from conftest import BrightnessScorer
@@ -89,3 +90,30 @@ def test_wilson_interval_known_values():
     lo, hi = wilson_interval(28, 50)
     assert lo == pytest.approx(0.4231, abs=1e-3) and hi == pytest.approx(0.6882, abs=1e-3)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+def test_eval_loads_a_real_anomaly_detector_from_detector_path(monkeypatch, tmp_path):
+    """The saved AnomalyDetector artifact (random ResNet-18 + a bank of nominal reach frames) via --detector.path."""
+    torch = pytest.importorskip("torch")
+    from reach_kit import ReachEnv
+
+    from safety_layer.detector import AnomalyDetector
+    from safety_layer.detector.backbone import build_backbone
+    from safety_layer.detector.bank import MemoryBank
+
+    env = ReachEnv()
+    nominal = np.stack([env.reset(seed=s)[0]["pixels"]["wrist"] for s in range(40)])
+    det = AnomalyDetector(build_backbone("resnet18", "random"), MemoryBank.from_raw_features(torch.zeros(2, 512)),
+                          arch="resnet18", camera_key="observation.images.wrist", frame_hw=(16, 16),
+                          image_size=32, debounce_n=2, debounce_m=2)
+    det.bank = MemoryBank.from_raw_features(det.features(nominal[:30]))
+    held_out = det.score(nominal[30:]).max()
+    covered = det.score(np.zeros((1, 16, 16, 3), np.uint8))[0]
+    assert covered > held_out
+    det.threshold = float((held_out + covered) / 2)
+    det.save_pretrained(tmp_path / "det")
+
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--anomalies=occluder",
+                      f"--detector.path={tmp_path / 'det'}")
+    assert info["safety"]["stage_attempts"]["ER1"] == 2 and info["overall"]["pc_success"] == 100.0
+    assert info["safety"]["false_alarm_frames"]["k"] == 0
