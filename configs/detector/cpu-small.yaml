@@ -1,12 +1,13 @@
-# CPU default (2 cores): resnet18 from random init, DINO fine-tuned on the nominal frames at the camera's
-# 128 px; ImageNet weights cannot be downloaded offline. Target: <= 20 min training on the bowl datasets.
+# CPU default (2 cores): resnet18 from random init (ImageNet weights cannot be downloaded offline),
+# DINO fine-tuned on the nominal frames. The 128 px camera frames are resized to 96 px: about half the
+# cost of 128 px, for >= 30 frames/s single-frame scoring and <= 20 min training on the bowl datasets.
 camera_key: observation.images.wrist
 device: auto
 num_threads: 2
 backbone:
   arch: resnet18
   init: random
-  image_size: 128
+  image_size: 96
 dino:
   enabled: true
   epochs: 10

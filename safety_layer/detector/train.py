@@ -35,7 +35,7 @@ class BackboneConfig:
     init: str = "random"  # random | imagenet | file
     weights_path: str | None = None
     # Side of the square network input; camera frames are resized to it.
-    image_size: int = 128
+    image_size: int = 96
 
 
 @dataclass
