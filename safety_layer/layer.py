@@ -152,13 +152,12 @@ class SafetyMonitor:
         record.layer_s = time.perf_counter() - start
         return decision.translation is None
 
-    def _check_batch(self, observation: dict) -> int:
+    def _check_batch(self, observation: dict) -> None:
         state = observation.get(self.config.state_key)
         batch = 1 if state is None or state.ndim < 2 else state.shape[0]
         if batch != 1:
             raise ValueError(f"the safety layer runs one env at a time; got batch size {batch}. "
                              "Use --eval.batch_size=1 (safety-eval runs episodes sequentially).")
-        return batch
 
     def _read_ee_pos(self, observation: dict) -> tuple[np.ndarray | None, str | None]:
         self._check_batch(observation)

@@ -6,6 +6,11 @@ targets are clipped to the workspace, stages escalate while the anomaly persists
 capped, after which the layer gives up and holds still. Motions are relative end-effector
 translations computed from the observed state and bounded per step, so no simulator internals are
 needed and a real arm is driven the same way.
+
+Each stage runs to completion (ER1's pause, or a move plus `settle_s` of stillness) and is then
+judged on the debounced alarm: clear -> hand control back (the policy is reset, as its queued plan
+predates the interruption); still anomalous -> the next stage. ER2's offset is drawn from
+N(0, sigma_d^2 I), i.e. a random signed direction with a Gaussian magnitude.
 """
 
 from dataclasses import dataclass
