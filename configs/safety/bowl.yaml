@@ -27,4 +27,7 @@ recovery:
   seed: 0
 state_key: observation.state
 frame_shape: [128, 128, 3]
-detector_latency_budget_s: 0.5
+# Simulated time stops while the layer computes, so here the budget only catches a hung or pathologically
+# slow detector (a shared 2-core CPU measured ~0.25 s per ResNet-18 frame under load). On a real arm set
+# it to the control period (0.1 s at 10 fps): a later score can no longer gate the current action.
+detector_latency_budget_s: 2.0
