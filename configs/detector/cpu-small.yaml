@@ -3,14 +3,15 @@
 # cost of 128 px, for >= 30 frames/s single-frame scoring and <= 20 min training on the bowl datasets.
 camera_key: observation.images.wrist
 device: auto
-num_threads: 2
+# One thread: on a shared 2-core machine a second thread oversubscribes the cores (2.7x slower DINO steps).
+num_threads: 1
 backbone:
   arch: resnet18
   init: random
   image_size: 96
 dino:
   enabled: true
-  epochs: 10
+  epochs: 3
   batch_size: 32
   lr: 0.001
   n_local_views: 2
@@ -20,11 +21,13 @@ dino:
   warmup_teacher_temp: 0.04
   teacher_temp: 0.07
   warmup_teacher_temp_epochs: 3
-  max_frames: 3000
+  # ~110 DINO steps: about 12 min at ~6.5 s/step on the shared 2-core machine.
+  max_frames: 1200
 bank:
   index: exact
   k: 1
-  frame_stride: 1
+  # Frames 0.1 s apart are near-duplicates; every 2nd halves extraction and search cost.
+  frame_stride: 2
 threshold:
   method: auto
   false_alarm_rate: 0.01
