@@ -45,11 +45,18 @@ class SuccessModel:
 
     @classmethod
     def fit(cls, start_poses: np.ndarray, max_components: int = 6, seed: int = 0) -> "SuccessModel":
-        """Fits one GMM per component count in 1..max_components and keeps the lowest BIC."""
+        """Fits one GMM per component count and keeps the lowest BIC.
+
+        Counts whose parameters outnumber the poses are skipped: with few poses (the paper had 45) a
+        full-covariance component can collapse onto a handful of points and win BIC on a degenerate
+        likelihood, so k only goes up to N / (parameters per component).
+        """
         x = np.asarray(start_poses, dtype=np.float64)
         if x.ndim != 2 or len(x) < 2:
             raise ValueError(f"need at least 2 successful start poses as an (N, D) array, got shape {x.shape}")
-        candidates = range(1, min(max_components, len(x)) + 1)
+        d = x.shape[1]
+        params_per_component = d + d * (d + 1) // 2 + 1
+        candidates = range(1, max(1, min(max_components, len(x) // params_per_component)) + 1)
         fits = [GaussianMixture(k, covariance_type="full", random_state=seed, reg_covar=1e-6).fit(x)
                 for k in candidates]
         bics = [float(g.bic(x)) for g in fits]

@@ -25,11 +25,16 @@ ENTITIES = ["/camera/wrist", "/camera/scene", "/safety/score", "/safety/threshol
             "/gripper/filtered", "/env/anomaly", "/events"]
 
 
-def rrd_entities(path: Path) -> dict[str, int]:
-    """Entity path -> logged rows, read back with the `rerun rrd print` CLI shipped in rerun-sdk."""
+def rrd_print(path: Path, *flags: str) -> str:
+    """Output of the `rerun rrd print` CLI shipped in rerun-sdk."""
     rerun = Path(sys.executable).parent / "rerun"
-    out = subprocess.run([str(rerun), "rrd", "print", str(path)], capture_output=True, text=True, check=True,
-                         env={"RERUN_ANALYTICS": "0"}).stdout
+    return subprocess.run([str(rerun), "rrd", "print", *flags, str(path)], capture_output=True, text=True,
+                          check=True, env={"RERUN_ANALYTICS": "0"}).stdout
+
+
+def rrd_entities(path: Path) -> dict[str, int]:
+    """Entity path -> logged rows (static series styling excluded)."""
+    out = rrd_print(path)
     rows: dict[str, int] = {}
     for line in out.splitlines():
         if line.startswith("Chunk(") and " - /" in line and "SeriesLines" not in line:  # skip static styling
@@ -75,6 +80,8 @@ def test_eval_with_safety_on_occluder_suite(monkeypatch, tmp_path):
     assert not missing, f"entities missing from the recording: {missing}"
     steps = ep["steps"]
     assert rows["/events"] == steps and rows["/camera/wrist"] == steps and rows["/action/executed"] == steps
+    headers = rrd_print(rrds[0], "-vv")
+    assert "index_name: step" in headers and "index_name: sim_time" in headers
 
 
 def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):

@@ -45,3 +45,9 @@ def test_json_round_trip(tmp_path):
     a = model.sample(5, np.random.default_rng(3), LOW, HIGH)
     b = loaded.sample(5, np.random.default_rng(3), LOW, HIGH)
     np.testing.assert_allclose(a, b)
+
+
+def test_few_poses_do_not_buy_extra_components():
+    # 8 poses from one cluster: full-covariance k=2 would overfit on a degenerate likelihood
+    model = SuccessModel.fit(_mixture([[0.45, 0.0, 0.3]], n_per=8), max_components=6)
+    assert model.n_components == 1 and list(model.metadata["bic"]) == ["1"]
