@@ -31,6 +31,8 @@ class GripperFilterProcessorStep(ActionProcessorStep):
     config: GripperFilterConfig = field(default_factory=GripperFilterConfig)
 
     def __post_init__(self):
+        if isinstance(self.config, dict):  # restored from a saved pipeline's JSON
+            self.config = GripperFilterConfig(**self.config)
         self._filters: list[GripperMajorityFilter] = []
 
     def action(self, action: torch.Tensor) -> torch.Tensor:

@@ -26,6 +26,15 @@ def test_gripper_filter_step_filters_each_batch_row():
     assert pipeline({ACTION: torch.tensor([[0.0, 0.0, 1.0]])})[ACTION][0, -1].item() == 0.0
 
 
+def test_gripper_filter_step_round_trips_through_a_saved_pipeline(tmp_path):
+    step = GripperFilterProcessorStep(gripper_index=2, config=GripperFilterConfig(window=3, open_votes=2))
+    PolicyProcessorPipeline(steps=[step], name="safety_post").save_pretrained(tmp_path)
+    loaded = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="safety_post.json")
+    restored = loaded.steps[0]
+    assert isinstance(restored, GripperFilterProcessorStep)
+    assert restored.gripper_index == 2 and restored.config == GripperFilterConfig(window=3, open_votes=2)
+
+
 def test_observation_and_action_steps_share_the_monitor_in_a_rollout():
     config = SafetyLayerConfig(layout=LAYOUT, recovery=RecoveryConfig(er1_hold_s=1.0, max_resets=0))
     policy = make_policy()
