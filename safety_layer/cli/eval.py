@@ -49,15 +49,20 @@ class ArtifactPath:
 
 @dataclass
 class SafetyEvalPipelineConfig(EvalPipelineConfig):
+    # Detection and recovery on (needs --detector.path, and --success_model.path for ER3).
     safety: bool = False
+    # An AnomalyDetector directory written by safety-train-detector.
     detector: ArtifactPath = field(default_factory=ArtifactPath)
+    # A success_model.json (or its directory) written by safety-fit-success-model.
     success_model: ArtifactPath = field(default_factory=ArtifactPath)
     # Anomaly suite passed to the env config's `anomalies` field (None: nominal episodes).
     anomalies: str | None = None
     # Layer preset (robot layout, filter, ladder); default: configs/safety/<env.type>.yaml.
     safety_preset: Path | None = None
+    # Write OUT/videos/eval_episode_N.mp4 for the first max_videos episodes.
     videos: bool = False
     max_videos: int = 10
+    # Write one Rerun recording per episode to OUT/rerun/episode_NNN.rrd.
     rerun: bool = True
 
 
