@@ -77,3 +77,10 @@ def test_dino_refuses_a_warmup_that_does_nothing():
     cfg = DinoConfig(warmup_teacher_temp=0.04, teacher_temp=0.04, warmup_teacher_temp_epochs=10)
     with pytest.raises(ValueError, match="warm-up would do nothing"):
         train_dino(build_backbone(), 512, np.zeros((4, 32, 32, 3), np.uint8), 32, cfg, torch.device("cpu"))
+
+
+def test_dino_runs_through_accelerate(synth_frames):
+    cfg = DinoConfig(epochs=1, batch_size=8, n_local_views=1, output_dim=64, head_hidden_dim=32, bottleneck_dim=16,
+                     use_accelerate=True)
+    history = train_dino(tiny_backbone(), 32, synth_frames[0][:16], 32, cfg, torch.device("cpu"), progress=False)
+    assert history["steps"] == 2 and np.isfinite(history["epoch_losses"]).all()
