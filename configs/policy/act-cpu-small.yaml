@@ -2,6 +2,8 @@
 # type for the safety-layer evaluation, trainable with the installed packages (LeRobot's `diffusion`
 # needs the `diffusers` extra; see diffusion-cpu-small.yaml). No pretrained backbone (offline).
 # Only the wrist camera and the state are inputs (a ResNet-18 per camera dominates CPU time).
+# It has no language input: with the target colour varying per episode it can only guess the bowl,
+# so for nominal success train it on one colour's episodes (--dataset.episodes=[...]).
 #   uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml \
 #       --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal
 dataset:

@@ -1,5 +1,7 @@
 # LeRobot's own `diffusion` policy on the bowl data, sized for a 2-core CPU: the second, unrelated
 # policy type for the safety-layer evaluation. No pretrained backbone (no download offline).
+# It has no language input: with the target colour varying per episode it can only guess the bowl,
+# so for nominal success train it on one colour's episodes (--dataset.episodes=[...]).
 #   uv run lerobot-train --config_path=configs/policy/diffusion-cpu-small.yaml \
 #       --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal
 dataset:

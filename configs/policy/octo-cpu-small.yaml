@@ -36,6 +36,6 @@ batch_size: 32
 steps: 8000
 num_workers: 1
 log_freq: 100
-save_freq: 2000
+save_freq: 1000
 wandb:
   enable: false
