@@ -5,10 +5,10 @@
 # It has no language input: with the target colour varying per episode it can only guess the bowl,
 # so for nominal success train it on one colour's episodes (--dataset.episodes=[...]).
 #   uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml \
-#       --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal
+#       --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert
 dataset:
-  repo_id: local/bowl_nominal
-  root: datasets/bowl_nominal
+  repo_id: local/bowl_expert
+  root: datasets/bowl_expert
   video_backend: torchcodec
 policy:
   type: act

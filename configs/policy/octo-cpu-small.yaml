@@ -1,10 +1,10 @@
 # Octo cpu-small: trains on a 2-core CPU in under an hour (lerobot-train TrainPipelineConfig).
 #   uv run lerobot-train --config_path=configs/policy/octo-cpu-small.yaml \
-#       --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal
+#       --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert
 # output_dir must not exist yet; pass --output_dir=... for a second run.
 dataset:
-  repo_id: local/bowl_nominal
-  root: datasets/bowl_nominal
+  repo_id: local/bowl_expert
+  root: datasets/bowl_expert
   video_backend: torchcodec
 policy:
   type: octo

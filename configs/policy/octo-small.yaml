@@ -1,10 +1,10 @@
 # Octo-Small sizes (12 layers, width 384, 6 heads, MLP 1536; SmallStem 32-96-192-384) for a GPU.
 #   uv run lerobot-train --config_path=configs/policy/octo-small.yaml \
-#       --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal
+#       --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert
 # The wrist camera is tokenised at 128x128 (8x8 tokens, as Octo's wrist tokenizer), the scene too.
 dataset:
-  repo_id: local/bowl_nominal
-  root: datasets/bowl_nominal
+  repo_id: local/bowl_expert
+  root: datasets/bowl_expert
   video_backend: torchcodec
 policy:
   type: octo
