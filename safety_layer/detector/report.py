@@ -107,6 +107,16 @@ def write_report(report: dict, out: Path, config: dict) -> None:
     lines += ["", "Threshold candidates:", ""]
     for name, cand in metrics["candidates"].items():
         lines.append(f"- `{name}`: {cand['value']:.4g} {cand['params']} {cand['stats']}")
+    if "test_by_candidate" in metrics:
+        lines += ["", "Every candidate on the held-out frames (TNR on the nominal calibration rollouts):", ""]
+        rows = {}
+        for name, c in metrics["test_by_candidate"].items():
+            nominal_tnr = c["nominal_rollouts"]["tnr"] if c["nominal_rollouts"] else float("nan")
+            rows[name] = {"threshold": float(c["threshold"]), **c["frames"], "rollout_tpr": c["rollouts"]["tpr"],
+                          "nominal_rollout_tnr": nominal_tnr,
+                          "median_delay_frames": c["rollouts"]["median_delay_frames"]}
+        lines += _table(rows, ["threshold", "precision", "recall", "f1", "false_positive_rate", "rollout_tpr",
+                               "nominal_rollout_tnr", "median_delay_frames"])
     if "dino" in report:
         losses = report["dino"]["epoch_losses"]
         lines += ["", f"DINO: {report['dino']['steps']} steps on {report['dino']['frames']} frames, "

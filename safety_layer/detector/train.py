@@ -175,10 +175,21 @@ def evaluate(det, cfg, calibration, val_fit, val_test) -> dict:
     }
     chosen, candidates = choose_threshold(cfg.threshold, scores["calibration"], val_fit, scores["val_fit"])
     det.threshold = chosen.value
+    n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
     det.threshold_info = {"method": chosen.method, "params": chosen.params, "stats": chosen.stats,
                           "candidates": {k: v.to_dict() for k, v in candidates.items()}}
-    n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
     result = {"threshold": chosen.to_dict(), "candidates": {k: v.to_dict() for k, v in candidates.items()}}
+    if val_test is not None:
+        # Every candidate's operating point on the same held-out frames, so the choice can be judged.
+        result["test_by_candidate"] = {
+            name: {"threshold": cand.value,
+                   "frames": frame_metrics(val_test.anomaly, scores["val_test"], cand.value),
+                   "rollouts": rollout_metrics(val_test.episode_index, val_test.anomaly, scores["val_test"],
+                                               cand.value, n, m),
+                   "nominal_rollouts": None if calibration is None else rollout_metrics(
+                       calibration.episode_index, None, scores["calibration"], cand.value, n, m)}
+            for name, cand in candidates.items()
+        }
     if val_test is not None:
         result["test_frames"] = frame_metrics(val_test.anomaly, scores["val_test"], chosen.value)
         result["test_by_type"] = per_type_metrics(val_test.anomaly, val_test.anomaly_type, scores["val_test"],
