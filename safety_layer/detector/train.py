@@ -131,6 +131,7 @@ def choose_threshold(cfg: ThresholdConfig, calibration_scores, fit: FrameSet | N
 
 def build_detector(backbone, cfg: TrainDetectorConfig, bank_frames: FrameSet, frame_hw, device) -> tuple:
     """Extracts bank features and builds the (optionally coreset-reduced) memory bank."""
+    # A detector with a placeholder bank, so bank features go through exactly the scoring path.
     probe = AnomalyDetector(
         backbone, MemoryBank.from_raw_features(torch.zeros(2, FEATURE_DIMS[cfg.backbone.arch])),
         arch=cfg.backbone.arch, camera_key=cfg.camera_key, frame_hw=frame_hw, image_size=cfg.backbone.image_size,
