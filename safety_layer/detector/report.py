@@ -86,7 +86,7 @@ def write_report(report: dict, out: Path, config: dict) -> None:
     if "without_finetuning" in report:
         variants["without fine-tuning"] = report["without_finetuning"]
     if any("test_frames" in v for v in variants.values()):
-        lines += ["", "Frames of the validation episodes not used to pick the threshold:", ""]
+        lines += ["", f"Frames of the {report['test_source']}:", ""]
         lines += _table({k: v["test_frames"] for k, v in variants.items() if "test_frames" in v}, columns_frames)
         lines += ["", "Rollouts (alarm = debounced, "
                   f"{config['threshold']['debounce_n']}-of-{config['threshold']['debounce_m']}); "

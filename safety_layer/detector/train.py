@@ -68,6 +68,8 @@ class ThresholdConfig:
 class TrainDetectorConfig:
     dataset: DatasetSpec = field(default_factory=DatasetSpec)
     val: DatasetSpec = field(default_factory=DatasetSpec)
+    # Optional labelled test set: when given, all of `val` fits the threshold and metrics come from here.
+    test: DatasetSpec = field(default_factory=DatasetSpec)
     camera_key: str = "observation.images.wrist"
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
@@ -215,6 +217,18 @@ def single_frame_fps(det: AnomalyDetector, frame: np.ndarray, repeats: int = 30)
     return repeats / (time.perf_counter() - t0)
 
 
+def _load_labelled(spec: DatasetSpec, name: str, cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | None:
+    if not (spec.repo_id or spec.root):
+        return None
+    frames = load_frames(spec.repo_id or f"local/{name}", spec.root, cfg.camera_key, spec.episodes,
+                         spec.video_backend, cfg.progress)
+    if frames.anomaly is None:
+        raise ValueError(f"{name} dataset {spec.root} has no per-frame 'safety.anomaly' labels")
+    if frames.frames.shape[1:] != nominal.frames.shape[1:]:
+        raise ValueError(f"{name} frames are {frames.frames.shape[1:]}, nominal ones {nominal.frames.shape[1:]}")
+    return frames
+
+
 def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     """Runs the whole pipeline; returns the detector and a report dict (metrics, timings, scores)."""
     if not cfg.dataset.repo_id and not cfg.dataset.root:
@@ -230,14 +244,7 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     t0 = time.perf_counter()
     nominal = load_frames(cfg.dataset.repo_id or "local/nominal", cfg.dataset.root, cfg.camera_key,
                           cfg.dataset.episodes, cfg.dataset.video_backend, cfg.progress)
-    val = None
-    if cfg.val.repo_id or cfg.val.root:
-        val = load_frames(cfg.val.repo_id or "local/val", cfg.val.root, cfg.camera_key, cfg.val.episodes,
-                          cfg.val.video_backend, cfg.progress)
-        if val.anomaly is None:
-            raise ValueError(f"validation dataset {cfg.val.root} has no per-frame 'safety.anomaly' labels")
-        if val.frames.shape[1:] != nominal.frames.shape[1:]:
-            raise ValueError(f"validation frames are {val.frames.shape[1:]}, nominal ones {nominal.frames.shape[1:]}")
+    val, test = (_load_labelled(spec, name, cfg, nominal) for spec, name in ((cfg.val, "val"), (cfg.test, "test")))
     timings["decode_s"] = time.perf_counter() - t0
     frame_hw = tuple(nominal.frames.shape[1:3])
 
@@ -249,7 +256,12 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     else:
         raise ValueError("with no validation set the nominal dataset needs >= 2 episodes, so that some can be "
                          "held out to calibrate the threshold")
-    val_fit, val_test = split_labelled(val, cfg.threshold.val_fit_fraction, rng) if val is not None else (None, None)
+    if test is not None:
+        val_fit, val_test = val, test
+    elif val is not None:
+        val_fit, val_test = split_labelled(val, cfg.threshold.val_fit_fraction, rng)
+    else:
+        val_fit, val_test = None, None
     bank_frames = train.select(np.arange(len(train)) % cfg.bank.frame_stride == 0)
 
     backbone = build_backbone(cfg.backbone.arch, cfg.backbone.init, cfg.backbone.weights_path)
@@ -271,6 +283,8 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     evaluation = evaluate(det, cfg, calibration, val_fit, val_test)
     timings["total_train_s"] = time.perf_counter() - t_start
     timings["single_frame_fps"] = single_frame_fps(det, nominal.frames[0])
+    report["test_source"] = (f"labelled test dataset {cfg.test.root or cfg.test.repo_id}" if test is not None
+                             else "validation episodes not used to pick the threshold")
     report.update(metrics=evaluation["metrics"], scores=evaluation["scores"], timings=timings,
                   val_test=val_test, camera_key=cfg.camera_key, frame_hw=list(frame_hw))
     det.extra = {"metrics": evaluation["metrics"], "timings": timings,

@@ -84,3 +84,17 @@ def test_cli_pipeline_writes_a_loadable_artifact_and_report(synth_video_datasets
     scores = det.score(frames)
     assert scores.shape == (4,) and np.isfinite(scores).all()
     assert det.threshold == config["threshold"]
+
+
+def test_cli_with_a_separate_test_set_and_no_finetuning(synth_video_datasets, tmp_path):
+    nominal, val = synth_video_datasets
+    cfg = draccus.parse(TrainDetectorConfig, args=[
+        f"--dataset.root={nominal}", f"--val.root={val}", f"--test.root={val}", "--test.episodes=[2,3]",
+        f"--output_dir={tmp_path / 'det'}", "--backbone.image_size=32", "--dino.enabled=false",
+        "--threshold.method=conformal", "--threshold.false_alarm_rate=0.25", "--progress=false",
+    ])
+    report = json.loads((run(cfg) / "report.json").read_text())
+    assert report["test_source"].startswith("labelled test dataset")
+    assert report["splits"]["val_test_episodes"] == [2, 3] and report["splits"]["val_fit_episodes"] == [0, 1, 2, 3]
+    assert report["metrics"]["threshold"]["method"] == "conformal" and "dino" not in report
+    assert report["metrics"]["test_frames"]["n_frames"] == 32
