@@ -14,6 +14,7 @@ policy:
   chunk_size: 4
   n_action_steps: 4
   execution: temporal_ensemble
+  history_dropout: 0.5
   use_scene_camera: true
   use_proprio: true
   image_size: 64

@@ -109,6 +109,21 @@ def test_padded_history_step_is_ignored():
     torch.testing.assert_close(policy.model.encode(other_past, first_step_padded)["readout"][:, 1], reference)
 
 
+def test_history_dropout_hides_the_past_in_training():
+    policy, pre, _ = build(history_dropout=1.0, augment_shift=0.0, augment_scale=0.0, augment_color=0.0)
+    policy.train()
+    batch = pre(raw_training_batch(policy.config, batch_size=2))
+    other_past = dict(batch)
+    for key in (WRIST, SCENE):
+        other_past[key] = batch[key].clone()
+        other_past[key][:, 0] = torch.rand_like(batch[key][:, 0])
+    torch.manual_seed(0)
+    reference, _ = policy.forward(batch)
+    torch.manual_seed(0)
+    changed, _ = policy.forward(other_past)
+    torch.testing.assert_close(changed, reference)
+
+
 def test_instruction_changes_the_output():
     policy, pre, _ = build()
     policy.eval()

@@ -32,6 +32,9 @@ class OctoConfig(PreTrainedConfig):
         diffusion_steps: DDPM steps for training and sampling (cosine schedule, s=0.008).
         max_action: sampled (normalised) actions are clipped to +-max_action; with MIN_MAX
             normalisation the data lies in [-1, 1].
+        history_dropout: training only, the probability that a sample's earlier history steps are
+            masked as padding. Without it a small dataset lets the policy copy the motion visible in
+            the history instead of grounding the instruction (0 is Octo's behaviour).
         augment_shift / augment_scale / augment_color: training-only image augmentation: random
             translation (fraction of the image), random zoom-in and brightness/contrast jitter.
     """
@@ -70,6 +73,8 @@ class OctoConfig(PreTrainedConfig):
     head_num_blocks: int = 3
     max_action: float = 1.0
 
+    history_dropout: float = 0.0
+
     augment_shift: float = 0.08
     augment_scale: float = 0.1
     augment_color: float = 0.1
@@ -91,6 +96,8 @@ class OctoConfig(PreTrainedConfig):
             )
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
+        if not 0.0 <= self.history_dropout <= 1.0:
+            raise ValueError(f"`history_dropout` must be in [0, 1], got {self.history_dropout}.")
         if self.dim_model % self.n_heads != 0:
             raise ValueError(
                 f"`dim_model` ({self.dim_model}) must be divisible by `n_heads` ({self.n_heads})."

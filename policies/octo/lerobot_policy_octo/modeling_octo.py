@@ -410,6 +410,11 @@ class OctoPolicy(PreTrainedPolicy):
         if reduction not in ("mean", "none"):
             raise ValueError(f"`reduction` must be 'mean' or 'none', got {reduction!r}.")
         batch, step_valid = windowed(batch, self.observation_keys, self.config.n_obs_steps)
+        if self.training and self.config.history_dropout > 0:
+            keep_history = (
+                torch.rand(step_valid.shape[0], 1, device=step_valid.device) >= self.config.history_dropout
+            )
+            step_valid = torch.cat([step_valid[:, :-1] & keep_history, step_valid[:, -1:]], dim=1)
         readout = self.model.encode(batch, step_valid)["readout"]
         chunks, mask = self._chunks_and_masks(batch, step_valid)
         loss = self.model.head.loss(readout, chunks, mask, reduction)
