@@ -94,7 +94,7 @@ def write_report(report: dict, out: Path, config: dict) -> None:
         rows = {}
         for k, v in variants.items():
             if "test_rollouts" in v:
-                rows[f"{k}: val test"] = v["test_rollouts"]
+                rows[f"{k}: held-out test"] = v["test_rollouts"]
             if "calibration_rollouts" in v:
                 rows[f"{k}: nominal calibration"] = v["calibration_rollouts"]
         lines += _table(rows, columns_roll)
