@@ -66,7 +66,7 @@ def test_cli_pipeline_writes_a_loadable_artifact_and_report(synth_video_datasets
     cfg = draccus.parse(TrainDetectorConfig, args=[
         "--dataset.repo_id=local/nominal", f"--dataset.root={nominal}", "--val.repo_id=local/val",
         f"--val.root={val}", f"--output_dir={tmp_path / 'det'}", "--backbone.image_size=32", "--dino.epochs=1",
-        "--dino.batch_size=16", "--dino.n_local_views=0", "--dino.output_dim=256", "--threshold.false_alarm_rate=0.25",
+        "--dino.batch_size=8", "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256", "--threshold.false_alarm_rate=0.25",
         "--progress=false",
     ])
     out = run(cfg)
@@ -77,7 +77,7 @@ def test_cli_pipeline_writes_a_loadable_artifact_and_report(synth_video_datasets
     assert config["threshold_info"]["method"] == "max_f1" and config["debounce"] == {"n": 2, "m": 3}
     assert {"conformal", "max_f1"} <= set(config["threshold_info"]["candidates"])
     report = json.loads((out / "report.json").read_text())
-    assert "without_finetuning" in report and report["dino"]["steps"] == 3
+    assert "without_finetuning" in report and report["dino"]["steps"] == 2
     assert set(report["metrics"]["test_by_type"]) >= {"none"}
     det = AnomalyDetector.from_pretrained(out, camera_key=CAM, frame_hw=(128, 128))
     frames = load_frames("local/val", val, CAM, progress=False).frames[:4]
