@@ -48,11 +48,17 @@ class ArtifactPath:
 
 
 @dataclass
+class DetectorArtifact(ArtifactPath):
+    # One of the operating points stored with the detector ("conformal", "max_f1"); None = its default.
+    threshold: str | None = None
+
+
+@dataclass
 class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # Detection and recovery on (needs --detector.path, and --success_model.path for ER3).
     safety: bool = False
     # An AnomalyDetector directory written by safety-train-detector.
-    detector: ArtifactPath = field(default_factory=ArtifactPath)
+    detector: DetectorArtifact = field(default_factory=DetectorArtifact)
     # A success_model.json (or its directory) written by safety-fit-success-model.
     success_model: ArtifactPath = field(default_factory=ArtifactPath)
     # Anomaly suite passed to the env config's `anomalies` field (None: nominal episodes).
@@ -258,6 +264,8 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         if cfg.detector.path is None:
             raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
         detector = AnomalyDetector.from_pretrained(cfg.detector.path)
+        if cfg.detector.threshold is not None:
+            detector.use_threshold(cfg.detector.threshold)
     if cfg.safety and cfg.success_model.path is not None:
         success_model = SuccessModel.load(cfg.success_model.path)
     elif cfg.safety and layer_cfg.recovery.max_resets > 0:

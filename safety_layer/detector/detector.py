@@ -67,6 +67,16 @@ class AnomalyDetector:
         """Per-frame decisions (no debounce), bool (B,)."""
         return self.score(frames) >= self.threshold
 
+    def use_threshold(self, method: str) -> None:
+        """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"),
+        so a deployment can trade recall for false alarms without retraining."""
+        candidates = self.threshold_info.get("candidates", {})
+        if method not in candidates:
+            raise ValueError(f"this detector stores no {method!r} threshold; it has {sorted(candidates)}")
+        chosen = candidates[method]
+        self.threshold = float(chosen["value"])
+        self.threshold_info = {**chosen, "candidates": candidates}
+
     def make_debouncer(self) -> NofMDebounce:
         """A fresh N-of-M debouncer with the window this detector was calibrated with."""
         return NofMDebounce(self.debounce_n, self.debounce_m)

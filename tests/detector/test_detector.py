@@ -98,3 +98,14 @@ def test_dataset_float_images_convert_to_the_same_uint8_frames(synth_frames):
     frames = synth_frames[1][:3]
     chw_float = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0
     np.testing.assert_array_equal(chw_float_to_hwc_uint8(chw_float), frames)
+
+
+def test_use_threshold_switches_to_a_stored_operating_point(synth_frames):
+    det = make_detector(synth_frames[0][:8])
+    det.threshold_info = {"method": "max_f1", "candidates": {"max_f1": {"value": 3.0, "method": "max_f1"},
+                                                             "conformal": {"value": 9.0, "method": "conformal"}}}
+    det.threshold = 3.0
+    det.use_threshold("conformal")
+    assert det.threshold == 9.0 and det.threshold_info["method"] == "conformal"
+    with pytest.raises(ValueError, match=r"no 'quantile' threshold; it has \['conformal', 'max_f1'\]"):
+        det.use_threshold("quantile")

@@ -241,13 +241,18 @@ class BowlEnv(gym.Env):
         rng = self.np_random
 
         self.target_colour = BOWL_COLOURS[rng.integers(len(BOWL_COLOURS))]
-        self.task_description = self.phrasings[rng.integers(len(self.phrasings))].format(colour=self.target_colour)
+        phrasing = self.phrasings[rng.integers(len(self.phrasings))]
+        if options and options.get("target_colour"):  # same scene, another instruction (rng stream unchanged)
+            if options["target_colour"] not in BOWL_COLOURS:
+                raise ValueError(f"target_colour must be one of {BOWL_COLOURS}, got {options['target_colour']!r}")
+            self.target_colour = options["target_colour"]
+        self.task_description = phrasing.format(colour=self.target_colour)
         self.bowl_layout = self._sample_bowl_layout(rng)
         for colour, pos in self.bowl_layout.items():
             d.mocap_pos[self._mocap[f"bowl_{colour}"]] = pos
             d.mocap_quat[self._mocap[f"bowl_{colour}"]] = [1, 0, 0, 0]
 
-        start = options.get("start_pos") if options else None
+        start = options.get("start_pos") if options else None  # options: start_pos, target_colour
         start_pos = np.asarray(start, float) if start is not None else rng.uniform(self.start_low, self.start_high)
         start_yaw = rng.uniform(-self.start_yaw_range, self.start_yaw_range)
         self._move_to_start(start_pos, start_yaw)

@@ -141,8 +141,10 @@ class OctoConfig(PreTrainedConfig):
         )
 
     @property
-    def observation_delta_indices(self) -> list[int]:
-        return list(range(1 - self.n_obs_steps, 1))
+    def observation_delta_indices(self) -> list[int] | None:
+        # None (LeRobot's "current frame only") for a window of 1: the dataset then returns unstacked
+        # (B, ...) observations, which `windowed` gives their single-step window.
+        return list(range(1 - self.n_obs_steps, 1)) if self.n_obs_steps > 1 else None
 
     @property
     def action_delta_indices(self) -> list[int]:

@@ -1,0 +1,137 @@
+"""`safety-demo`: the whole pipeline at a small scale, each step a console script whose outputs the
+next step reads, cached so that a rerun resumes where the last one stopped.
+
+    uv run safety-demo                        # record, train, detect, fit, evaluate; prints the tables
+    uv run safety-demo --output_dir=outputs/demo2 --policy_steps=3000 --n_eval_episodes=20
+
+Steps: expert demos -> policy training -> nominal and labelled anomalous policy rollouts -> detector ->
+success model -> safety-eval of three conditions (nominal; anomalies without the layer; with it).
+The schedule is shorter than the one behind the numbers reported in README (see there).
+"""
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import draccus
+from tqdm import tqdm
+
+from safety_layer.cli.eval import markdown_tables
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass
+class DemoConfig:
+    output_dir: Path = Path("outputs/demo")
+    env_type: str = "bowl"
+    seed: int = 0
+    n_expert_episodes: int = 60
+    policy_config: Path = REPO_ROOT / "configs/policy/octo-cpu-small.yaml"
+    policy_steps: int = 1500
+    n_nominal_rollouts: int = 20
+    n_anomalous_rollouts: int = 20
+    anomalies: str = "paper"
+    detector_config: Path = REPO_ROOT / "configs/detector/cpu-small.yaml"
+    success_model_config: Path = REPO_ROOT / "configs/safety/fit_success_model_bowl.yaml"
+    n_eval_episodes: int = 10
+
+
+def _script(name: str) -> str:
+    """The console script installed beside this interpreter (the project's venv)."""
+    candidate = Path(sys.executable).parent / name
+    found = str(candidate) if candidate.exists() else shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f"console script {name!r} not found; run `uv sync` in {REPO_ROOT}")
+    return found
+
+
+@dataclass
+class Step:
+    name: str
+    command: list[str]
+    output: Path  # the step counts as done when `output/.demo_done` exists
+
+    def done(self) -> bool:
+        return (self.output / ".demo_done").exists()
+
+    def run(self) -> None:
+        if self.output.exists():
+            shutil.rmtree(self.output)  # a half-finished output from an interrupted run
+        started = time.perf_counter()
+        subprocess.run(self.command, check=True, cwd=REPO_ROOT)
+        self.output.mkdir(parents=True, exist_ok=True)
+        (self.output / ".demo_done").write_text(f"{time.perf_counter() - started:.1f} s\n")
+
+
+def build_steps(cfg: DemoConfig) -> list[Step]:
+    out = cfg.output_dir.resolve()
+    data, ckpt = out / "datasets", out / "policy"
+    policy_path = ckpt / "checkpoints/last/pretrained_model"
+    record = _script("bowl-record")
+    steps = [
+        Step("record expert demos", [record, f"--root={data / 'expert'}", f"--n_episodes={cfg.n_expert_episodes}",
+                                     f"--seed={cfg.seed}", "--repo_id=local/demo_expert", "--keep_failures=false"],
+             data / "expert"),
+        Step("train the policy", [_script("lerobot-train"), f"--config_path={cfg.policy_config}",
+                                  "--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}",
+                                  f"--steps={cfg.policy_steps}", f"--policy.scheduler_decay_steps={cfg.policy_steps}",
+                                  f"--save_freq={cfg.policy_steps}", f"--output_dir={ckpt}", "--job_name=demo"],
+             ckpt),
+        Step("record nominal policy rollouts", [record, f"--root={data / 'nominal'}", f"--policy.path={policy_path}",
+                                                f"--n_episodes={cfg.n_nominal_rollouts}", f"--seed={cfg.seed + 10_000}",
+                                                "--repo_id=local/demo_nominal"], data / "nominal"),
+        Step("record anomalous policy rollouts", [record, f"--root={data / 'anomalous'}", f"--policy.path={policy_path}",
+                                                  f"--n_episodes={cfg.n_anomalous_rollouts}",
+                                                  f"--seed={cfg.seed + 20_000}", f"--anomalies={cfg.anomalies}",
+                                                  "--repo_id=local/demo_anomalous"], data / "anomalous"),
+        Step("train the detector", [_script("safety-train-detector"), f"--config_path={cfg.detector_config}",
+                                    "--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}",
+                                    "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
+                                    f"--output_dir={out / 'detector'}"], out / "detector"),
+        Step("fit the success model", [_script("safety-fit-success-model"), f"--config_path={cfg.success_model_config}",
+                                       "--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}",
+                                       f"--output_dir={out / 'success_model'}"], out / "success_model"),
+    ]
+    eval_seed = cfg.seed + 30_000
+    for name, extra in [("nominal", ["--safety=false"]),
+                        ("anomalies_without_layer", ["--safety=false", f"--anomalies={cfg.anomalies}"]),
+                        ("anomalies_with_layer", ["--safety=true", f"--anomalies={cfg.anomalies}",
+                                                  f"--detector.path={out / 'detector'}",
+                                                  f"--success_model.path={out / 'success_model'}"])]:
+        steps.append(Step(f"evaluate: {name}", [_script("safety-eval"), f"--policy.path={policy_path}",
+                                                f"--env.type={cfg.env_type}", f"--eval.n_episodes={cfg.n_eval_episodes}",
+                                                f"--seed={eval_seed}", f"--output_dir={out / 'eval' / name}", *extra],
+                          out / "eval" / name))
+    return steps
+
+
+def run_demo(cfg: DemoConfig) -> str:
+    steps = build_steps(cfg)
+    bar = tqdm(steps, desc="safety-demo", unit="step")
+    for step in bar:
+        bar.set_postfix_str(step.name)
+        if step.done():
+            tqdm.write(f"[cached] {step.name}: {step.output}")
+            continue
+        tqdm.write(f"[run] {step.name}: {' '.join(step.command)}")
+        step.run()
+    infos = [json.loads((s.output / "eval_info.json").read_text()) for s in steps if s.name.startswith("evaluate")]
+    tables = markdown_tables(infos)
+    (cfg.output_dir / "tables.md").write_text(tables)
+    print(f"\n{tables}\nTables written to {cfg.output_dir / 'tables.md'}; "
+          f"Rerun recordings under {cfg.output_dir / 'eval'}/*/rerun/")
+    return tables
+
+
+@draccus.wrap()
+def main(cfg: DemoConfig) -> None:
+    run_demo(cfg)
+
+
+if __name__ == "__main__":
+    main()
