@@ -14,14 +14,13 @@ import math
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
-
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.constants import BOWL_COLOURS
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.record import PolicyActor, RecordConfig
+from tqdm import tqdm
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

@@ -1,5 +1,4 @@
 import pytest
-
 from lerobot_env_bowl.env import BowlEnv
 
 

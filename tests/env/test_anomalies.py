@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-
 from lerobot_env_bowl.anomalies import (
     AnomalyInjector,
     AnomalySchedule,

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-
 from lerobot_env_bowl.constants import ACTION_DIM, BOWL_COLOURS, STATE_DIM
 from lerobot_env_bowl.expert import ScriptedExpert
 

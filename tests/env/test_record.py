@@ -2,7 +2,6 @@ import json
 
 import numpy as np
 import pytest
-
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_env_bowl import record as rec
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig

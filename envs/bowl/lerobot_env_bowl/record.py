@@ -19,12 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
-
 from lerobot.configs import parser
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.import_utils import register_third_party_plugins
+from tqdm import tqdm
 
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.constants import (

@@ -9,12 +9,12 @@ this repository). Changes to the stock chain, following `shared/reference/mujoco
   move, flip or remove them at run time without recompiling.
 """
 
+import importlib.util
 import math
 import re
 from functools import cache
 from pathlib import Path
 
-import importlib.util
 import mujoco
 import numpy as np
 
