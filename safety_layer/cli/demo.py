@@ -14,6 +14,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,7 @@ import draccus
 from tqdm import tqdm
 
 from safety_layer.cli.eval import markdown_tables
+from safety_layer.recovery.success_model import load_start_poses
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,6 +41,8 @@ class DemoConfig:
     detector_config: Path = REPO_ROOT / "configs/detector/cpu-small.yaml"
     success_model_config: Path = REPO_ROOT / "configs/safety/fit_success_model_bowl.yaml"
     n_eval_episodes: int = 10
+    # Fewer policy successes than this in the nominal rollouts: fit the success model on the expert demos.
+    min_policy_successes: int = 5
 
 
 def _script(name: str) -> str:
@@ -53,7 +57,7 @@ def _script(name: str) -> str:
 @dataclass
 class Step:
     name: str
-    command: list[str]
+    command: list[str] | Callable[[], list[str]]  # a callable decides from earlier steps' outputs
     output: Path  # the step counts as done when `output/.demo_done` exists
 
     def done(self) -> bool:
@@ -63,9 +67,22 @@ class Step:
         if self.output.exists():
             shutil.rmtree(self.output)  # a half-finished output from an interrupted run
         started = time.perf_counter()
-        subprocess.run(self.command, check=True, cwd=REPO_ROOT)
+        command = self.command() if callable(self.command) else self.command
+        tqdm.write(f"[run] {self.name}: {' '.join(command)}")
+        subprocess.run(command, check=True, cwd=REPO_ROOT)
         self.output.mkdir(parents=True, exist_ok=True)
         (self.output / ".demo_done").write_text(f"{time.perf_counter() - started:.1f} s\n")
+
+
+def _success_model_source(data: Path, min_successes: int) -> list[str]:
+    """The policy's own nominal rollouts, as in the paper; the expert demos' starts (all successful) when
+    a short training schedule left the policy with too few successes to fit a GMM on."""
+    _, succeeded = load_start_poses("local/demo_nominal", data / "nominal", [0, 1, 2])
+    if succeeded.sum() >= min_successes:
+        return ["--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}"]
+    tqdm.write(f"[note] the policy succeeded in {int(succeeded.sum())} nominal rollouts (< {min_successes}): "
+               "fitting the success model on the expert demos' start poses instead")
+    return ["--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}"]
 
 
 def build_steps(cfg: DemoConfig) -> list[Step]:
@@ -93,9 +110,10 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                                     "--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}",
                                     "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
                                     f"--output_dir={out / 'detector'}"], out / "detector"),
-        Step("fit the success model", [_script("safety-fit-success-model"), f"--config_path={cfg.success_model_config}",
-                                       "--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}",
-                                       f"--output_dir={out / 'success_model'}"], out / "success_model"),
+        Step("fit the success model", lambda: [_script("safety-fit-success-model"),
+                                               f"--config_path={cfg.success_model_config}",
+                                               *_success_model_source(data, cfg.min_policy_successes),
+                                               f"--output_dir={out / 'success_model'}"], out / "success_model"),
     ]
     eval_seed = cfg.seed + 30_000
     for name, extra in [("nominal", ["--safety=false"]),
@@ -118,7 +136,6 @@ def run_demo(cfg: DemoConfig) -> str:
         if step.done():
             tqdm.write(f"[cached] {step.name}: {step.output}")
             continue
-        tqdm.write(f"[run] {step.name}: {' '.join(step.command)}")
         step.run()
     infos = [json.loads((s.output / "eval_info.json").read_text()) for s in steps if s.name.startswith("evaluate")]
     tables = markdown_tables(infos)
