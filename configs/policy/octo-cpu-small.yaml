@@ -10,7 +10,8 @@ policy:
   type: octo
   device: cpu
   push_to_hub: false
-  n_obs_steps: 2
+  # One observation step: with a 2-step window a short CPU run learned to copy the motion in its history.
+  n_obs_steps: 1
   chunk_size: 4
   n_action_steps: 4
   execution: temporal_ensemble
@@ -29,12 +30,12 @@ policy:
   head_num_blocks: 3
   optimizer_lr: 0.0003
   scheduler_warmup_steps: 300
-  scheduler_decay_steps: 8000
+  scheduler_decay_steps: 6000
 output_dir: outputs/train/octo-cpu-small
 job_name: octo-cpu-small
 seed: 1000
 batch_size: 32
-steps: 8000
+steps: 6000
 num_workers: 1
 log_freq: 100
 save_freq: 1000
