@@ -317,7 +317,8 @@ class HandObstruction(AnomalyInjector):
         cam_R = ctx.data.cam_xmat[ctx.camera_id].reshape(3, 3)
         side = cam_R[:, 0] if self.from_right else -cam_R[:, 0]
         forward = -cam_R[:, 2]
-        pos = cam_pos + self.distance * forward + (1.0 - slide) * 0.25 * side + 0.03 * side
+        # Fully out, the fingertips sit just inside the image edge, so the hand shows from the first step.
+        pos = cam_pos + self.distance * forward + (1.0 - slide) * 0.15 * side + 0.03 * side
         x_axis = -side  # fingers point into the image
         z_axis = cam_R[:, 2]  # palm faces the camera
         R = np.column_stack([x_axis, np.cross(z_axis, x_axis), z_axis])
