@@ -6,7 +6,8 @@ next step reads, cached so that a rerun resumes where the last one stopped.
 
 Steps: expert demos -> policy training -> nominal and labelled anomalous policy rollouts -> detector ->
 success model -> safety-eval of three conditions (nominal; anomalies without the layer; with it).
-The schedule is shorter than the one behind the numbers reported in README (see there).
+The schedule is shorter than the one behind the numbers reported in README (see there). A step is
+skipped when its output folder holds `.demo_done`; delete that folder to redo the step.
 """
 
 import json
@@ -35,10 +36,12 @@ class DemoConfig:
     n_expert_episodes: int = 60
     policy_config: Path = REPO_ROOT / "configs/policy/octo-cpu-small.yaml"
     policy_steps: int = 1500
-    n_nominal_rollouts: int = 20
+    n_nominal_rollouts: int = 30
     n_anomalous_rollouts: int = 20
     anomalies: str = "paper"
     detector_config: Path = REPO_ROOT / "configs/detector/cpu-small.yaml"
+    # The conformal threshold needs >= 1/rate - 1 held-out nominal frames: 2 % fits a small demo.
+    detector_false_alarm_rate: float = 0.02
     success_model_config: Path = REPO_ROOT / "configs/safety/fit_success_model_bowl.yaml"
     n_eval_episodes: int = 10
     # Fewer policy successes than this in the nominal rollouts: fit the success model on the expert demos.
@@ -109,6 +112,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
         Step("train the detector", [_script("safety-train-detector"), f"--config_path={cfg.detector_config}",
                                     "--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}",
                                     "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
+                                    f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
                                     f"--output_dir={out / 'detector'}"], out / "detector"),
         Step("fit the success model", lambda: [_script("safety-fit-success-model"),
                                                f"--config_path={cfg.success_model_config}",
