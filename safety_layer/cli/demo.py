@@ -124,6 +124,9 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                         ("anomalies_without_layer", ["--safety=false", f"--anomalies={cfg.anomalies}"]),
                         ("anomalies_with_layer", ["--safety=true", f"--anomalies={cfg.anomalies}",
                                                   f"--detector.path={out / 'detector'}",
+                                                  # max-F1 alarms on most nominal frames of this scene
+                                                  # (README, detector results): use the conformal point.
+                                                  "--detector.threshold=conformal",
                                                   f"--success_model.path={out / 'success_model'}"])]:
         steps.append(Step(f"evaluate: {name}", [_script("safety-eval"), f"--policy.path={policy_path}",
                                                 f"--env.type={cfg.env_type}", f"--eval.n_episodes={cfg.n_eval_episodes}",
