@@ -98,7 +98,6 @@ class BowlEnv(gym.Env):
         start_low: tuple[float, float, float] = (0.24, -0.22, 0.20),
         start_high: tuple[float, float, float] = (0.48, 0.22, 0.36),
         start_yaw_range: float = 0.25,
-        task: str = "place",
     ):
         if phrasings not in ("train", "heldout"):
             raise ValueError(f"phrasings must be 'train' or 'heldout', got {phrasings!r}")
@@ -109,7 +108,6 @@ class BowlEnv(gym.Env):
         self.phrasings = TRAIN_PHRASINGS if phrasings == "train" else HELDOUT_PHRASINGS
         self.start_low, self.start_high = np.array(start_low), np.array(start_high)
         self.start_yaw_range = start_yaw_range
-        self.task = task
         self.workspace = Workspace()
         self.metadata = {**self.metadata, "render_fps": control_hz}
 
@@ -381,7 +379,6 @@ class BowlEnv(gym.Env):
     def _observation(self) -> dict:
         pixels = {cam: self._render_camera(cam) for cam in CAMERAS}
         pixels = self.schedule.apply_images(pixels, self._scene_context(), self.np_random)
-        self._last_pixels = pixels
         return {"pixels": pixels, "agent_pos": self._state()}
 
     def _info(self) -> dict:
