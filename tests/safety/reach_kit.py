@@ -112,10 +112,9 @@ class ReachEnvConfig(EnvConfig):
         return {"anomalies": self.anomalies}
 
 
-@PreTrainedConfig.register_subclass("_safety_reach_policy")
 @dataclass
-class ReachConfig(PreTrainedConfig):
-    gain: float = 0.5
+class InferenceOnlyConfig(PreTrainedConfig):
+    """Config base for the test policies: one observation, one action, no training schedule."""
 
     @property
     def observation_delta_indices(self):
@@ -134,6 +133,15 @@ class ReachConfig(PreTrainedConfig):
 
     def get_scheduler_preset(self):
         return None
+
+    def validate_features(self) -> None:
+        pass
+
+
+@PreTrainedConfig.register_subclass("_safety_reach_policy")
+@dataclass
+class ReachConfig(InferenceOnlyConfig):
+    gain: float = 0.5
 
     def validate_features(self) -> None:
         if OBS_STATE not in self.input_features:

@@ -15,10 +15,9 @@ from conftest import BrightnessScorer
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.envs.factory import make_env, make_env_pre_post_processors
-from lerobot.optim.optimizers import AdamConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
-from reach_kit import make_processors
+from reach_kit import InferenceOnlyConfig, make_processors
 
 from safety_layer.cli.eval import resolve_preset, run_episode
 from safety_layer.layer import SafetyLayer
@@ -32,27 +31,8 @@ from lerobot_env_bowl.expert import ScriptedExpert  # noqa: E402
 
 @PreTrainedConfig.register_subclass("_safety_bowl_expert")
 @dataclass
-class BowlExpertConfig(PreTrainedConfig):
-    @property
-    def observation_delta_indices(self):
-        return None
-
-    @property
-    def action_delta_indices(self):
-        return None
-
-    @property
-    def reward_delta_indices(self):
-        return None
-
-    def get_optimizer_preset(self):
-        return AdamConfig()
-
-    def get_scheduler_preset(self):
-        return None
-
-    def validate_features(self):
-        pass
+class BowlExpertConfig(InferenceOnlyConfig):
+    pass
 
 
 class BowlExpertPolicy(PreTrainedPolicy):
@@ -70,7 +50,7 @@ class BowlExpertPolicy(PreTrainedPolicy):
         self.expert.reset()
 
     def forward(self, batch):
-        raise NotImplementedError("the scripted expert is not trained")
+        raise TypeError("the scripted expert has no trainable parameters: it is only run, never trained")
 
     def predict_action_chunk(self, batch, **kwargs):
         return self.select_action(batch)[:, None]
