@@ -124,8 +124,9 @@ def test_history_dropout_hides_the_past_in_training():
     torch.testing.assert_close(changed, reference)
 
 
-def test_instruction_changes_the_output():
-    policy, pre, _ = build()
+@pytest.mark.parametrize("use_film", [False, True])
+def test_instruction_changes_the_output(use_film):
+    policy, pre, _ = build(use_film=use_film)
     policy.eval()
     noise = torch.randn(1, policy.config.chunk_size, ACTION_DIM)
 
@@ -135,6 +136,22 @@ def test_instruction_changes_the_output():
 
     torch.testing.assert_close(chunk_for(TASKS[0]), chunk_for(TASKS[0]))
     assert not torch.allclose(chunk_for(TASKS[0]), chunk_for(TASKS[2]))
+
+
+def test_film_stem_starts_as_the_plain_stem_and_then_conditions_the_image_tokens():
+    from lerobot_policy_octo.modeling_octo import SmallStem
+
+    torch.manual_seed(0)
+    plain, film = SmallStem((4, 8), out_dim=6), SmallStem((4, 8), out_dim=6, film_cond_dim=5)
+    film.load_state_dict(plain.state_dict(), strict=False)
+    images, cond_a, cond_b = torch.randn(2, 3, 16, 16), torch.randn(2, 5), torch.randn(2, 5)
+    torch.testing.assert_close(film(images, cond_a), plain(images))  # zero-initialised FiLM
+
+    for parameter in film.films.parameters():
+        torch.nn.init.normal_(parameter, std=0.5)
+    assert not torch.allclose(film(images, cond_a), film(images, cond_b))
+    with pytest.raises(ValueError, match="FiLM stem needs a condition"):
+        film(images)
 
 
 def test_instruction_embeddings_are_cached_per_instruction():

@@ -28,6 +28,8 @@ class OctoConfig(PreTrainedConfig):
         wrist_camera / scene_camera: dataset keys of the two cameras; ``use_scene_camera`` adds the
             second camera's tokens, ``use_proprio`` adds one token from ``observation.state``.
         stem_features: channels of the four stride-2 conv stages of Octo's SmallStem.
+        use_film: FiLM-condition every stem stage on the mean instruction embedding (Octo's
+            ``use_film``, off by default there as here; the cpu-small preset turns it on).
         language_max_length: instruction tokens (MiniLM word pieces, padded).
         diffusion_steps: DDPM steps for training and sampling (cosine schedule, s=0.008).
         max_action: sampled (normalised) actions are clipped to +-max_action; with MIN_MAX
@@ -58,6 +60,7 @@ class OctoConfig(PreTrainedConfig):
     use_proprio: bool = True
     image_size: int = 64
     stem_features: tuple[int, ...] = (16, 32, 64, 128)
+    use_film: bool = False
 
     language_max_length: int = 16
 

@@ -47,10 +47,33 @@ def block_causal_attention_rules(n_task: int, n_obs: int, n_steps: int) -> Tenso
     return sees_task | sees_past_obs | sees_own_readout
 
 
-class SmallStem(nn.Module):
-    """Octo's SmallStem: stride-2 3x3 conv + GroupNorm + ReLU stages, then a 1x1 conv to the width."""
+class FilmConditioning(nn.Module):
+    """Octo's FilmConditioning: per-channel ``x * (1 + scale) + shift`` from a conditioning vector.
 
-    def __init__(self, features: tuple[int, ...], out_dim: int):
+    Zero-initialised, so an untrained layer is the identity and the stem starts out unconditioned.
+    """
+
+    def __init__(self, cond_dim: int, channels: int):
+        super().__init__()
+        self.scale = nn.Linear(cond_dim, channels)
+        self.shift = nn.Linear(cond_dim, channels)
+        for layer in (self.scale, self.shift):
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
+
+    def forward(self, features: Tensor, cond: Tensor) -> Tensor:
+        """features (N, C, H, W), cond (N, cond_dim)."""
+        return features * (1 + self.scale(cond)[:, :, None, None]) + self.shift(cond)[:, :, None, None]
+
+
+class SmallStem(nn.Module):
+    """Octo's SmallStem: stride-2 3x3 conv + GroupNorm + ReLU stages, then a 1x1 conv to the width.
+
+    With ``film_cond_dim`` each stage is FiLM-conditioned on the instruction (Octo's ``use_film``),
+    so the convolutions can pick out what the instruction names (here: the bowl's colour).
+    """
+
+    def __init__(self, features: tuple[int, ...], out_dim: int, film_cond_dim: int | None = None):
         super().__init__()
         layers, in_channels = [], 3
         for channels in features:
@@ -61,11 +84,23 @@ class SmallStem(nn.Module):
             ]
             in_channels = channels
         self.stages = nn.Sequential(*layers)
+        self.films = (
+            nn.ModuleList(FilmConditioning(film_cond_dim, channels) for channels in features)
+            if film_cond_dim
+            else None
+        )
         self.embedding = nn.Conv2d(in_channels, out_dim, kernel_size=1)
 
-    def forward(self, images: Tensor) -> Tensor:
-        """(N, 3, H, W) in [-1, 1] -> (N, (H/2**stages) * (W/2**stages), out_dim) tokens."""
-        return self.embedding(self.stages(images)).flatten(2).transpose(1, 2)
+    def forward(self, images: Tensor, cond: Tensor | None = None) -> Tensor:
+        """(N, 3, H, W) in [-1, 1], FiLM condition (N, cond_dim) -> (N, (H/2**stages)*(W/2**stages), out_dim)."""
+        if (self.films is None) != (cond is None):
+            raise ValueError("A FiLM stem needs a condition, and only a FiLM stem takes one.")
+        if self.films is None:
+            return self.embedding(self.stages(images)).flatten(2).transpose(1, 2)
+        x = images
+        for stage, film in enumerate(self.films):
+            x = film(self.stages[3 * stage : 3 * stage + 3](x), cond)
+        return self.embedding(x).flatten(2).transpose(1, 2)
 
 
 class TransformerBlock(nn.Module):
@@ -220,7 +255,10 @@ class OctoModel(nn.Module):
         tokens_per_camera = (config.image_size // 2 ** len(config.stem_features)) ** 2
         self.language_proj = nn.Linear(self.text_encoder.hidden_size, width)
         self.task_pos = nn.Parameter(torch.randn(config.language_max_length, width) * 0.02)
-        self.stems = nn.ModuleList(SmallStem(config.stem_features, width) for _ in config.camera_keys)
+        film_dim = self.text_encoder.hidden_size if config.use_film else None
+        self.stems = nn.ModuleList(
+            SmallStem(config.stem_features, width, film_dim) for _ in config.camera_keys
+        )
         self.camera_pos = nn.Parameter(
             torch.randn(len(config.camera_keys), window, tokens_per_camera, width) * 0.02
         )
@@ -288,6 +326,11 @@ class OctoModel(nn.Module):
         lang = self.text_encoder(batch[OBS_LANGUAGE_TOKENS], lang_mask)
         task_tokens = self.language_proj(lang) + self.task_pos
         batch_size, window = step_valid.shape
+        film_cond = None
+        if cfg.use_film:
+            # Octo conditions FiLM on the instruction's mean token embedding, one per image.
+            pooled = lang.sum(dim=1) / lang_mask.sum(dim=1, keepdim=True).clamp(min=1)
+            film_cond = pooled.repeat_interleave(window, dim=0)
 
         obs_groups = []
         for camera, (key, stem) in enumerate(zip(cfg.camera_keys, self.stems, strict=True)):
@@ -295,7 +338,7 @@ class OctoModel(nn.Module):
             images = self.resize(batch[key])
             if self.training and (cfg.augment_shift > 0 or cfg.augment_scale > 0 or cfg.augment_color > 0):
                 images = self.augment(images)
-            tokens = stem(images.flatten(0, 1) * 2 - 1)
+            tokens = stem(images.flatten(0, 1) * 2 - 1, film_cond)
             obs_groups.append(tokens.view(batch_size, window, -1, cfg.dim_model) + self.camera_pos[camera])
         if self.proprio_proj is not None:
             obs_groups.append(self.proprio_proj(batch[OBS_STATE])[:, :, None] + self.proprio_pos)
