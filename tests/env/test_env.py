@@ -30,6 +30,19 @@ def test_observation_layout_and_task(make_bowl_env):
     assert info["is_success"] is False and info["anomaly"] is False
 
 
+def test_fixed_target_colour_makes_a_single_task_scene(make_bowl_env):
+    env, free = make_bowl_env(target_colour="blue"), make_bowl_env()
+    for seed in range(6):
+        env.reset(seed=seed)
+        free.reset(seed=seed)
+        assert env.target_colour == "blue" and "blue" in env.task_description
+        for colour in BOWL_COLOURS:  # only the instruction is fixed, not the scene
+            np.testing.assert_array_equal(env.bowl_layout[colour], free.bowl_layout[colour])
+    assert {free.reset(seed=s)[1]["task"] for s in range(12)} != {env.reset(seed=s)[1]["task"] for s in range(12)}
+    with pytest.raises(ValueError, match="target_colour must be one of"):
+        make_bowl_env(target_colour="purple")
+
+
 def test_same_seed_same_episode(make_bowl_env):
     env_a, env_b = make_bowl_env(), make_bowl_env()
     rng = np.random.default_rng(0)

@@ -24,6 +24,8 @@ class BowlEnvConfig(EnvConfig):
     anomalies: str | None = None
     # "train" phrasings, or "heldout" ones never used in recorded data (to test instruction generalisation).
     phrasings: str = "train"
+    # None: a random target bowl per episode; "red"/"green"/"blue": always that bowl (single task).
+    target_colour: str | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
@@ -58,5 +60,6 @@ class BowlEnvConfig(EnvConfig):
             "render_size": self.render_size,
             "anomalies": self.anomalies,
             "phrasings": self.phrasings,
+            "target_colour": self.target_colour,
             "max_episode_steps": self.episode_length,
         }

@@ -98,9 +98,14 @@ class BowlEnv(gym.Env):
         start_low: tuple[float, float, float] = (0.24, -0.22, 0.20),
         start_high: tuple[float, float, float] = (0.48, 0.22, 0.36),
         start_yaw_range: float = 0.25,
+        target_colour: str | None = None,
     ):
         if phrasings not in ("train", "heldout"):
             raise ValueError(f"phrasings must be 'train' or 'heldout', got {phrasings!r}")
+        if target_colour is not None and target_colour not in BOWL_COLOURS:
+            raise ValueError(f"target_colour must be one of {BOWL_COLOURS} or None, got {target_colour!r}")
+        # A fixed target (a single-task scene) for policies without a language input, e.g. LeRobot's ACT.
+        self.fixed_target_colour = target_colour
         self.image_size = image_size
         self.control_hz = control_hz
         self.render_mode = render_mode
@@ -240,10 +245,11 @@ class BowlEnv(gym.Env):
 
         self.target_colour = BOWL_COLOURS[rng.integers(len(BOWL_COLOURS))]
         phrasing = self.phrasings[rng.integers(len(self.phrasings))]
-        if options and options.get("target_colour"):  # same scene, another instruction (rng stream unchanged)
-            if options["target_colour"] not in BOWL_COLOURS:
-                raise ValueError(f"target_colour must be one of {BOWL_COLOURS}, got {options['target_colour']!r}")
-            self.target_colour = options["target_colour"]
+        override = (options or {}).get("target_colour") or self.fixed_target_colour
+        if override:  # same scene, another instruction (rng stream unchanged)
+            if override not in BOWL_COLOURS:
+                raise ValueError(f"target_colour must be one of {BOWL_COLOURS}, got {override!r}")
+            self.target_colour = override
         self.task_description = phrasing.format(colour=self.target_colour)
         self.bowl_layout = self._sample_bowl_layout(rng)
         for colour, pos in self.bowl_layout.items():
