@@ -18,6 +18,9 @@ policy:
   history_dropout: 0.5
   use_scene_camera: true
   use_proprio: true
+  # FiLM on the instruction in every stem stage: without it the 6000-step run reached the bowls but
+  # picked the named one at chance level (20% nominal success).
+  use_film: true
   image_size: 64
   stem_features: [16, 32, 64, 128]
   language_max_length: 16
@@ -30,14 +33,14 @@ policy:
   head_num_blocks: 3
   optimizer_lr: 0.0003
   scheduler_warmup_steps: 300
-  scheduler_decay_steps: 6000
+  scheduler_decay_steps: 10000
 output_dir: outputs/train/octo-cpu-small
 job_name: octo-cpu-small
 seed: 1000
 batch_size: 32
-steps: 6000
+steps: 10000
 num_workers: 1
 log_freq: 100
-save_freq: 1000
+save_freq: 2500
 wandb:
   enable: false
