@@ -11,6 +11,7 @@ object backs the LeRobot processor steps in `safety_layer.processor`.
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -19,7 +20,7 @@ import torch
 
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.gripper import GripperFilterConfig, GripperMajorityFilter
-from safety_layer.recovery.ladder import RecoveryConfig, RecoveryLadder, RobotLayoutConfig
+from safety_layer.recovery.ladder import RecoveryConfig, RecoveryLadder, RobotLayoutConfig, Stage
 from safety_layer.recovery.success_model import SuccessModel
 
 
@@ -52,6 +53,10 @@ class SafetyLayerConfig:
     detector_latency_budget_s: float = 0.5
     # h_max: control steps per episode, recovery steps included (Alg. 2); None leaves it to the env.
     max_episode_steps: int | None = None
+    # Score the frame while the policy computes its action for the same frame, on another thread (torch
+    # releases the GIL), so the layer adds little latency. The action is still only executed once its
+    # frame is judged nominal; while the ladder is recovering the policy is not run at all.
+    concurrent_detection: bool = True
 
 
 @dataclass
@@ -71,8 +76,9 @@ class StepRecord:
     gripper_filtered: float = math.nan
     event: str = ""
     fail_safe: str = ""
-    layer_s: float = 0.0
+    layer_s: float = 0.0  # the monitor's own compute (scoring, ladder, filter)
     policy_s: float = 0.0
+    step_s: float = 0.0  # wall time from observation to decided action, policy included
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -277,7 +283,10 @@ class SafetyLayer:
     def __init__(self, policy, preprocessor, postprocessor, monitor: SafetyMonitor):
         self.policy, self.preprocessor, self.postprocessor = policy, preprocessor, postprocessor
         self.monitor = monitor
-        monitor.on_policy_reset = self.reset_policy
+        monitor.on_policy_reset = self._on_ladder_reset
+        self._policy_thread: ThreadPoolExecutor | None = None
+        self._policy_running = False
+        self._reset_requested = False
 
     @classmethod
     def build(cls, policy, preprocessor, postprocessor, config: SafetyLayerConfig,
@@ -298,10 +307,54 @@ class SafetyLayer:
         self.reset_policy()
         self.monitor.reset(gripper_prefill)
 
+    def close(self) -> None:
+        if self._policy_thread is not None:
+            self._policy_thread.shutdown(wait=True)
+            self._policy_thread = None
+
     def select_action(self, observation: dict) -> torch.Tensor:
-        if not self.monitor.observe(observation):
-            return self.monitor.decide(None)
+        start = time.perf_counter()
+        ladder = self.monitor.ladder
+        if self.monitor.config.concurrent_detection and ladder is not None and ladder.stage == Stage.NONE:
+            action, policy_s = self._judge_while_policy_runs(observation)
+        else:
+            action, policy_s = None, 0.0
+            if self.monitor.observe(observation):
+                action, policy_s = self._policy_action(observation)
+        decided = self.monitor.decide(action, policy_s=policy_s)
+        self.monitor.records[-1].step_s = time.perf_counter() - start
+        return decided
+
+    def _policy_action(self, observation: dict) -> tuple[torch.Tensor, float]:
         start = time.perf_counter()
         with torch.inference_mode():
             action = self.postprocessor(self.policy.select_action(self.preprocessor(observation)))
-        return self.monitor.decide(action, policy_s=time.perf_counter() - start)
+        return action, time.perf_counter() - start
+
+    def _judge_while_policy_runs(self, observation: dict) -> tuple[torch.Tensor | None, float]:
+        """The policy acts on a worker thread while this thread judges the same frame. An action whose
+        frame is not judged nominal is discarded, and so is a policy error on such a frame (a frame
+        that could not be judged may well break the policy too); a ladder reset waits for the policy."""
+        if self._policy_thread is None:
+            self._policy_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="safety-policy")
+        self._policy_running = True
+        future = self._policy_thread.submit(self._policy_action, observation)
+        try:
+            use_policy = self.monitor.observe(observation)
+        finally:
+            policy_error = future.exception()  # waits for the policy call
+            self._policy_running = False
+        if self._reset_requested:
+            self._reset_requested = False
+            self.reset_policy()
+        if not use_policy:
+            return None, 0.0
+        if policy_error is not None:
+            raise policy_error
+        return future.result()
+
+    def _on_ladder_reset(self) -> None:
+        if self._policy_running:
+            self._reset_requested = True
+        else:
+            self.reset_policy()

@@ -31,3 +31,5 @@ frame_shape: [128, 128, 3]
 # slow detector (a shared 2-core CPU measured ~0.25 s per ResNet-18 frame under load). On a real arm set
 # it to the control period (0.1 s at 10 fps): a later score can no longer gate the current action.
 detector_latency_budget_s: 2.0
+# Score each frame on this thread while the policy computes its action for the same frame on another.
+concurrent_detection: true

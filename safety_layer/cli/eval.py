@@ -175,7 +175,8 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "fail_safe_steps": sum(bool(r.fail_safe) for r in records),
         "policy_steps": sum(r.policy_action is not None for r in records),
         "layer_s": float(sum(r.layer_s for r in records if r.policy_action is not None)),
-        "policy_s": float(sum(r.policy_s for r in records)),
+        "added_s": float(sum(r.step_s - r.policy_s for r in records if r.policy_action is not None)),
+        "policy_s": float(sum(r.policy_s for r in records if r.policy_action is not None)),
     }
 
 
@@ -189,6 +190,7 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
             by_type.setdefault(t, []).append(e["success"])
     policy_steps = sum(e["policy_steps"] for e in episodes)
     layer_s, policy_s = sum(e["layer_s"] for e in episodes), sum(e["policy_s"] for e in episodes)
+    added_s = sum(e["added_s"] for e in episodes)
     return {
         "stage_attempts": {s.name: ladder.attempts[s] for s in STAGES} if ladder else {},
         "stage_cleared": {s.name: ladder.cleared[s] for s in STAGES} if ladder else {},
@@ -206,9 +208,12 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
         "success_by_anomaly_type": {t: _rate(sum(v), len(v)) for t, v in sorted(by_type.items())},
         "gave_up_episodes": sum(e["gave_up"] for e in episodes),
         "fail_safe_steps": sum(e["fail_safe_steps"] for e in episodes),
-        "overhead": {"layer_ms_per_policy_step": 1e3 * layer_s / max(policy_steps, 1),
+        # Per step the policy acted: the wall time the layer adds to the policy's own step (with
+        # concurrent detection the scoring overlaps the policy) and the monitor's own compute time.
+        "overhead": {"added_ms_per_policy_step": 1e3 * added_s / max(policy_steps, 1),
+                     "monitor_ms_per_policy_step": 1e3 * layer_s / max(policy_steps, 1),
                      "policy_ms_per_step": 1e3 * policy_s / max(policy_steps, 1),
-                     "ratio": layer_s / policy_s if policy_s > 0 else None},
+                     "ratio": added_s / policy_s if policy_s > 0 else None},
     }
 
 
@@ -308,6 +313,7 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
             video_paths.append(str(path))
         episodes.append({"episode_ix": ep, **metrics})
     eval_s = time.perf_counter() - start
+    layer.close()
     close_envs(envs)
 
     n = len(episodes)

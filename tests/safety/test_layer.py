@@ -43,15 +43,16 @@ def test_nominal_step_executes_policy_action_with_filtered_gripper(obs):
     (lambda o: o["observation.images.wrist"].__setitem__((0, 0, 0, 0), float("nan")), "NaN"),
     (lambda o: o.update({"observation.images.wrist": torch.randint(0, 9, (1, 3, 16, 16))}), "dtype"),
 ])
-def test_fail_safe_when_the_frame_cannot_be_judged(obs, corrupt, reason):
-    layer = make_layer()
+@pytest.mark.parametrize("concurrent", [True, False])
+def test_fail_safe_when_the_frame_cannot_be_judged(obs, corrupt, reason, concurrent):
+    layer = make_layer(concurrent_detection=concurrent)
     layer.reset()
     layer.monitor.gripper.reset(prefill=1.0)  # hold must keep the gripper where the filter has it
     corrupt(obs)
     action = layer.select_action(obs)
     rec = layer.records[-1]
     assert reason in rec.fail_safe and "hold still" in rec.event
-    assert rec.policy_action is None  # the policy was not even asked
+    assert rec.policy_action is None  # no policy action was executed or recorded
     assert action.tolist() == [[0.0, 0.0, 0.0, 1.0]]
 
 
@@ -89,6 +90,28 @@ def test_fail_safe_on_nan_policy_action_with_and_without_detection(obs):
         rec = layer.records[-1]
         assert rec.fail_safe == "policy emitted a non-finite action"
         assert np.isnan(rec.policy_action[1]) and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
+
+
+class SlowPolicyMixin:
+    def select_action(self, batch):
+        time.sleep(0.05)
+        return super().select_action(batch)
+
+
+def test_concurrent_detection_overlaps_scoring_with_the_policy_and_decides_the_same(obs):
+    slow_policy = make_policy()
+    slow_policy.__class__ = type("SlowReachPolicy", (SlowPolicyMixin, type(slow_policy)), {})
+    step_s, decisions = {}, {}
+    for concurrent in (True, False):
+        layer = make_layer(SlowScorer(), policy=slow_policy, concurrent_detection=concurrent)
+        env = ReachEnv(anomalies="occluder", occluder_start=3, occluder_steps=4)
+        run_episode(layer, env, seed=0, max_steps=12)
+        layer.close()
+        step_s[concurrent] = np.median([r.step_s for r in layer.records if r.policy_action is not None])
+        decisions[concurrent] = [(r.stage_name, r.executed_action) for r in layer.records]
+    assert decisions[True] == decisions[False]
+    assert step_s[False] > 0.095  # 50 ms scoring, then 50 ms policy
+    assert step_s[True] < 0.085  # both at once
 
 
 def test_batch_larger_than_one_is_refused(obs):
