@@ -1,6 +1,7 @@
 # CPU default (2 cores): resnet18 from random init (ImageNet weights cannot be downloaded offline),
-# DINO fine-tuned on the nominal frames. The 128 px camera frames are resized to 96 px: about half the
-# cost of 128 px, for >= 30 frames/s single-frame scoring and <= 20 min training on the bowl datasets.
+# DINO fine-tuned on the nominal frames at the cameras' 128 px. The bank holds pooled layer2 features:
+# on the bowl paper suite they separate anomalies better than the final stage (frame AUROC 0.77 vs
+# 0.64 in a side-by-side probe), and scoring stops after layer2, about half the network.
 camera_key: observation.images.wrist
 device: auto
 # One thread: on a shared 2-core machine a second thread oversubscribes the cores (2.7x slower DINO steps).
@@ -8,7 +9,8 @@ num_threads: 1
 backbone:
   arch: resnet18
   init: random
-  image_size: 96
+  image_size: 128
+  feature_layer: layer2
 dino:
   enabled: true
   epochs: 3
@@ -21,13 +23,13 @@ dino:
   warmup_teacher_temp: 0.04
   teacher_temp: 0.07
   warmup_teacher_temp_epochs: 3
-  # ~110 DINO steps: about 12 min at ~6.5 s/step on the shared 2-core machine.
-  max_frames: 1200
+  # 75 DINO steps at 128 px: about 10 min on an idle 2-core machine.
+  max_frames: 800
 bank:
   index: exact
   k: 1
-  # Frames 0.1 s apart are near-duplicates; every 2nd halves extraction and search cost.
-  frame_stride: 2
+  # Every frame: the expert episodes are short (~26 frames), so the bank is small (~4k frames).
+  frame_stride: 1
 threshold:
   method: auto
   false_alarm_rate: 0.01

@@ -1,4 +1,9 @@
-"""torchvision ResNet trunks (pooled, fc removed) used as the detector's feature extractor."""
+"""torchvision ResNet trunks (pooled, fc removed) used as the detector's feature extractor.
+
+DINO trains the whole trunk on its final pooled output; the memory bank may instead use the pooled
+output of an earlier stage (PatchCore's practice: mid-level features keep more of the local
+appearance that anomalies change, and scoring stops there, which is cheaper).
+"""
 
 from pathlib import Path
 
@@ -8,21 +13,41 @@ from safetensors.torch import load_file
 from torch import nn
 
 FEATURE_DIMS = {"resnet18": 512, "resnet34": 512, "resnet50": 2048}
+FEATURE_LAYERS = ("layer1", "layer2", "layer3", "layer4")
+_STAGE_DIMS = {"resnet18": (64, 128, 256, 512), "resnet34": (64, 128, 256, 512), "resnet50": (256, 512, 1024, 2048)}
+
+
+def feature_dim(arch: str, feature_layer: str = "layer4") -> int:
+    """Width of the pooled features of `feature_layer` in `arch`."""
+    if feature_layer not in FEATURE_LAYERS:
+        raise ValueError(f"unknown feature layer {feature_layer!r}; choose one of {FEATURE_LAYERS}")
+    return _STAGE_DIMS[arch][FEATURE_LAYERS.index(feature_layer)]
 INITS = ("random", "imagenet", "file")
 
 
 class ResNetTrunk(nn.Module):
-    """ResNet up to global average pooling: (B, 3, S, S) -> (B, feature_dim)."""
+    """ResNet up to global average pooling: (B, 3, S, S) -> (B, 512 or 2048) for DINO; `features`
+    pools the output of `feature_layer` instead, running the network only that far."""
 
-    def __init__(self, resnet: torchvision.models.ResNet):
+    def __init__(self, resnet: torchvision.models.ResNet, feature_layer: str = "layer4"):
         super().__init__()
         self.body = nn.Sequential(*list(resnet.children())[:-1])
+        if feature_layer not in FEATURE_LAYERS:
+            raise ValueError(f"unknown feature layer {feature_layer!r}; choose one of {FEATURE_LAYERS}")
+        self.feature_layer = feature_layer
+        # body = conv1, bn1, relu, maxpool, layer1..layer4, avgpool
+        self._feature_end = 4 + FEATURE_LAYERS.index(feature_layer) + 1
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.body(x).flatten(1)
 
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body[: self._feature_end](x).mean(dim=(2, 3))
 
-def build_backbone(arch: str = "resnet18", init: str = "random", weights_path: str | None = None) -> ResNetTrunk:
+
+def build_backbone(
+    arch: str = "resnet18", init: str = "random", weights_path: str | None = None, feature_layer: str = "layer4"
+) -> ResNetTrunk:
     """Builds the trunk; `imagenet` fails loudly offline rather than silently using random weights."""
     if arch not in FEATURE_DIMS:
         raise ValueError(f"unknown backbone arch {arch!r}; choose one of {sorted(FEATURE_DIMS)}")
@@ -39,13 +64,13 @@ def build_backbone(arch: str = "resnet18", init: str = "random", weights_path: s
                 f"cache at {torch.hub.get_dir()}): {err}. Use --backbone.init=random, or "
                 f"--backbone.init=file --backbone.weights_path=WEIGHTS.safetensors"
             ) from err
-        return ResNetTrunk(resnet)
+        return ResNetTrunk(resnet, feature_layer)
     resnet = constructor(weights=None)
     if init == "file":
         if not weights_path:
             raise ValueError("backbone.init=file needs backbone.weights_path (a .safetensors state dict)")
         load_weights_file(resnet, Path(weights_path))
-    return ResNetTrunk(resnet)
+    return ResNetTrunk(resnet, feature_layer)
 
 
 def load_weights_file(resnet: torchvision.models.ResNet, path: Path) -> None:

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from safety_layer.detector.backbone import FEATURE_DIMS, ResNetTrunk, build_backbone
+from safety_layer.detector.backbone import ResNetTrunk, build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.preprocess import frames_to_tensor, validate_frames
@@ -31,8 +31,10 @@ class AnomalyDetector:
         debounce_n: int = 2, debounce_m: int = 3, batch_size: int = 64, device: str | torch.device = "cpu",
         extra: dict | None = None,
     ):
-        if FEATURE_DIMS[arch] != bank.dim:
-            raise ValueError(f"bank feature dim {bank.dim} does not match {arch}'s {FEATURE_DIMS[arch]}")
+        expected_dim = feature_dim(arch, backbone.feature_layer)
+        if expected_dim != bank.dim:
+            raise ValueError(f"bank feature dim {bank.dim} does not match {arch} {backbone.feature_layer}'s "
+                             f"{expected_dim}")
         NofMDebounce(debounce_n, debounce_m)  # validates n, m
         self.device = torch.device(device)
         self.backbone = backbone.to(self.device).eval()
@@ -54,7 +56,9 @@ class AnomalyDetector:
         """Raw (un-normalised) backbone features of uint8 (B, H, W, 3) frames: (B, feature_dim), on CPU."""
         frames = validate_frames(frames, self.frame_hw)
         out = [
-            self.backbone(frames_to_tensor(frames[i : i + self.batch_size], self.image_size, self.device)).cpu()
+            self.backbone.features(
+                frames_to_tensor(frames[i : i + self.batch_size], self.image_size, self.device)
+            ).cpu()
             for i in range(0, len(frames), self.batch_size)
         ]
         return torch.cat(out)
@@ -85,6 +89,7 @@ class AnomalyDetector:
         return {
             "format_version": FORMAT_VERSION,
             "arch": self.arch,
+            "feature_layer": self.backbone.feature_layer,
             "camera_key": self.camera_key,
             "frame_hw": list(self.frame_hw),
             "image_size": self.image_size,
@@ -128,7 +133,8 @@ class AnomalyDetector:
                 f"{BANK_FILE} holds {bank_tensors['features'].shape[1]}-d features but {CONFIG_FILE} "
                 f"says {cfg['feature_dim']}: the files come from different detectors"
             )
-        backbone = build_backbone(cfg["arch"], init="random")
+        # Artifacts from before feature layers were selectable used the final stage.
+        backbone = build_backbone(cfg["arch"], init="random", feature_layer=cfg.get("feature_layer", "layer4"))
         missing, unexpected = backbone.load_state_dict(load_file(str(directory / BACKBONE_FILE)), strict=False)
         if missing or unexpected:
             raise ValueError(f"{BACKBONE_FILE} does not fit a {cfg['arch']} backbone: missing {missing[:3]}, "
@@ -139,7 +145,7 @@ class AnomalyDetector:
             k=bank_params["k"], ivf_nlist=bank_params["ivf_nlist"], ivf_nprobe=bank_params["ivf_nprobe"],
             hnsw_m=bank_params["hnsw_m"],
         )
-        known = {"format_version", "arch", "camera_key", "frame_hw", "image_size", "feature_dim", "threshold",
+        known = {"format_version", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "feature_dim", "threshold",
                  "threshold_info", "debounce", "bank"}
         return cls(
             backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from safety_layer.detector.backbone import FEATURE_DIMS, build_backbone
+from safety_layer.detector.backbone import FEATURE_DIMS, build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank, k_center_greedy
 from safety_layer.detector.data import FrameSet, load_frames
 from safety_layer.detector.detector import AnomalyDetector
@@ -36,6 +36,8 @@ class BackboneConfig:
     weights_path: str | None = None
     # Side of the square network input; camera frames are resized to it.
     image_size: int = 96
+    # Which stage's pooled output the memory bank holds (layer1..layer4); DINO trains the whole trunk.
+    feature_layer: str = "layer4"
 
 
 @dataclass
@@ -135,7 +137,7 @@ def build_detector(backbone, cfg: TrainDetectorConfig, bank_frames: FrameSet, fr
     """Extracts bank features and builds the (optionally coreset-reduced) memory bank."""
     # A detector with a placeholder bank, so bank features go through exactly the scoring path.
     probe = AnomalyDetector(
-        backbone, MemoryBank.from_raw_features(torch.zeros(2, FEATURE_DIMS[cfg.backbone.arch])),
+        backbone, MemoryBank.from_raw_features(torch.zeros(2, feature_dim(cfg.backbone.arch, backbone.feature_layer))),
         arch=cfg.backbone.arch, camera_key=cfg.camera_key, frame_hw=frame_hw, image_size=cfg.backbone.image_size,
         debounce_n=cfg.threshold.debounce_n, debounce_m=cfg.threshold.debounce_m, batch_size=cfg.batch_size,
         device=device,
@@ -264,7 +266,8 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
         val_fit, val_test = None, None
     bank_frames = train.select(np.arange(len(train)) % cfg.bank.frame_stride == 0)
 
-    backbone = build_backbone(cfg.backbone.arch, cfg.backbone.init, cfg.backbone.weights_path)
+    backbone = build_backbone(cfg.backbone.arch, cfg.backbone.init, cfg.backbone.weights_path,
+                              cfg.backbone.feature_layer)
     report: dict = {"splits": {
         "bank_episodes": train.episodes.tolist(),
         "calibration_episodes": [] if calibration is None else calibration.episodes.tolist(),

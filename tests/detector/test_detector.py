@@ -5,16 +5,17 @@ import pytest
 import torch
 
 from safety_layer import AnomalyDetector
-from safety_layer.detector.backbone import build_backbone
+from safety_layer.detector.backbone import build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.preprocess import chw_float_to_hwc_uint8
 
 
-def make_detector(bank_frames, image_size=64, threshold=1.0, **kwargs) -> AnomalyDetector:
+def make_detector(bank_frames, image_size=64, threshold=1.0, feature_layer="layer4", **kwargs) -> AnomalyDetector:
     torch.manual_seed(0)
     det = AnomalyDetector(
-        build_backbone("resnet18", "random"), MemoryBank.from_raw_features(torch.zeros(2, 512)),
+        build_backbone("resnet18", "random", feature_layer=feature_layer),
+        MemoryBank.from_raw_features(torch.zeros(2, feature_dim("resnet18", feature_layer))),
         arch="resnet18", camera_key="observation.images.wrist", frame_hw=bank_frames.shape[1:3],
         image_size=image_size, threshold=threshold, **kwargs,
     )
@@ -48,6 +49,28 @@ def test_save_load_round_trip_gives_identical_scores(detector, synth_frames, tmp
     np.testing.assert_array_equal(loaded.is_anomalous(frames), loaded.score(frames) >= 12.5)
     config = json.loads((tmp_path / "det" / "config.json").read_text())
     assert config["feature_dim"] == 512 and config["frame_hw"] == [128, 128] and config["threshold"] == 12.5
+
+
+def test_mid_level_feature_layer_is_the_pooled_stage_output_and_survives_save_load(synth_frames, tmp_path):
+    bank, nominal, occluded = synth_frames
+    det = make_detector(bank, feature_layer="layer2")
+    x = torch.randn(2, 3, 64, 64)
+    body = det.backbone.body
+    stem, layer1, layer2 = body[:4], body[4], body[5]  # conv1, bn1, relu, maxpool, then the stages
+    torch.testing.assert_close(det.backbone.features(x), layer2(layer1(stem(x))).mean(dim=(2, 3)))
+    assert det.feature_dim == 128
+    assert det.score(occluded).min() > det.score(nominal).max()
+
+    det.save_pretrained(tmp_path / "det")
+    loaded = AnomalyDetector.from_pretrained(tmp_path / "det")
+    assert loaded.backbone.feature_layer == "layer2"
+    np.testing.assert_array_equal(loaded.score(nominal), det.score(nominal))
+
+    config = json.loads((tmp_path / "det" / "config.json").read_text())
+    del config["feature_layer"]  # an artifact from before the option existed used the final stage
+    (tmp_path / "det" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="bank feature dim 128 does not match resnet18 layer4's 512"):
+        AnomalyDetector.from_pretrained(tmp_path / "det")
 
 
 def test_make_debouncer_uses_the_stored_window(synth_frames):
