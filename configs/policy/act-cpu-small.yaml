@@ -1,15 +1,17 @@
 # LeRobot's own `act` policy on the bowl data, sized for a 2-core CPU: the second, unrelated policy
-# type for the safety-layer evaluation, trainable with the installed packages (LeRobot's `diffusion`
-# needs the `diffusers` extra; see diffusion-cpu-small.yaml). No pretrained backbone (offline).
+# type for the safety-layer evaluation (LeRobot's `diffusion` is in diffusion-cpu-small.yaml, slower
+# to train on a CPU). No pretrained backbone (offline).
 # Only the wrist camera and the state are inputs (a ResNet-18 per camera dominates CPU time).
-# It has no language input: with the target colour varying per episode it can only guess the bowl,
-# so for nominal success train it on one colour's episodes (--dataset.episodes=[...]).
-#   uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml \
-#       --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert
+# It has no language input: with the target colour varying per episode it could only guess the bowl,
+# so it is trained on the blue-bowl episodes and evaluated with --env.target_colour=blue.
+#   uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml
 dataset:
   repo_id: local/bowl_expert
   root: datasets/bowl_expert
   video_backend: torchcodec
+  # The 74 episodes of `bowl-record --root=datasets/bowl_expert --n_episodes=200 --seed=0` whose
+  # instruction names the blue bowl (meta/bowl_episodes.jsonl, target_colour == "blue").
+  episodes: [0, 2, 3, 4, 5, 7, 8, 10, 13, 15, 17, 18, 20, 22, 26, 29, 32, 33, 39, 44, 45, 50, 52, 53, 55, 59, 66, 67, 71, 72, 73, 78, 80, 82, 83, 85, 86, 89, 91, 93, 96, 99, 100, 104, 122, 124, 128, 130, 132, 134, 136, 143, 146, 151, 152, 153, 156, 159, 161, 166, 167, 169, 170, 171, 173, 175, 177, 179, 181, 182, 183, 192, 194, 197]
 policy:
   type: act
   device: cpu

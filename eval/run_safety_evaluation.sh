@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# The evaluation behind the README's safety-layer numbers (Tables IV and V) for one policy checkpoint
+# and one trained detector. Each job is single-threaded; two run at a time on a 2-core machine.
+#   bash eval/run_safety_evaluation.sh CKPT DETECTOR [N_EPISODES]
+# Environment: OUT (output folder, default outputs/safety_eval), ENV_ARGS (extra --env.* flags, e.g.
+# "--env.target_colour=blue" for a policy without language input), POLICY_EVAL=1 to also run
+# eval/policy_eval.py (instruction following and held-out phrasings, for language-conditioned policies).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CKPT=${1:?policy checkpoint (.../pretrained_model)}
+DET=${2:?detector directory}
+N=${3:-50}
+OUT=${OUT:-outputs/safety_eval}
+read -r -a env_args <<< "${ENV_ARGS:-}"
+export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
+mkdir -p "$OUT"
+
+# Nominal success, instruction following, held-out phrasings (3 runs per seeded scene) ...
+if [[ "${POLICY_EVAL:-0}" == 1 ]]; then
+    uv run python eval/policy_eval.py --policy_path="$CKPT" --n_episodes="$N" --seed=100000 \
+        --output="$OUT/policy_eval.json" > "$OUT/policy_eval.log" 2>&1 &
+fi
+# ... while nominal policy rollouts are recorded for the success model.
+rm -rf "$OUT/nominal_rollouts"
+uv run bowl-record --root="$OUT/nominal_rollouts" --policy.path="$CKPT" --n_episodes="$N" --seed=50000 \
+    --repo_id=local/policy_nominal "${env_args[@]}" > "$OUT/record.log" 2>&1
+uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
+    --dataset.repo_id=local/policy_nominal --dataset.root="$OUT/nominal_rollouts" \
+    --output_dir="$OUT/success_model" > "$OUT/fit.log" 2>&1
+wait
+
+# Table IV: the same seeds for every condition.
+common=(--policy.path="$CKPT" --env.type=bowl "${env_args[@]}" --eval.n_episodes="$N" --seed=200000)
+with_layer=(--safety=true --detector.path="$DET" --detector.threshold=conformal
+            --success_model.path="$OUT/success_model")
+uv run safety-eval "${common[@]}" --safety=false --output_dir="$OUT/nominal" > "$OUT/nominal.log" 2>&1 &
+uv run safety-eval "${common[@]}" --safety=false --anomalies=paper --output_dir="$OUT/paper_without" \
+    > "$OUT/paper_without.log" 2>&1
+wait
+uv run safety-eval "${common[@]}" "${with_layer[@]}" --anomalies=paper --output_dir="$OUT/paper_with" \
+    > "$OUT/paper_with.log" 2>&1 &
+uv run safety-eval "${common[@]}" "${with_layer[@]}" --output_dir="$OUT/nominal_with" > "$OUT/nominal_with.log" 2>&1
+wait
+uv run python -c "
+import json
+from safety_layer.cli.eval import markdown_tables
+runs = ['nominal', 'paper_without', 'paper_with', 'nominal_with']
+infos = [json.load(open(f'$OUT/{r}/eval_info.json')) for r in runs]
+print(markdown_tables(infos))
+" | tee "$OUT/tables.md"
