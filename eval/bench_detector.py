@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from sklearn.neighbors import NearestNeighbors
 
-from safety_layer.detector.backbone import FEATURE_DIMS, build_backbone
+from safety_layer.detector.backbone import build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.detector import AnomalyDetector
 
@@ -37,16 +37,18 @@ def timed(fn, repeats: int, warmup: int = 2) -> float:
     return float(np.median(times))
 
 
-def bench_scoring(arch: str, image_size: int, frame_hw: int, bank_size: int, repeats: int) -> dict:
+def bench_scoring(arch: str, feature_layer: str, image_size: int, frame_hw: int, bank_size: int,
+                  repeats: int) -> dict:
     torch.manual_seed(0)
-    bank = MemoryBank.from_raw_features(torch.randn(bank_size, FEATURE_DIMS[arch]))
-    det = AnomalyDetector(build_backbone(arch, "random"), bank, arch=arch, camera_key="observation.images.wrist",
-                          frame_hw=(frame_hw, frame_hw), image_size=image_size)
+    bank = MemoryBank.from_raw_features(torch.randn(bank_size, feature_dim(arch, feature_layer)))
+    det = AnomalyDetector(build_backbone(arch, "random", feature_layer=feature_layer), bank, arch=arch,
+                          camera_key="observation.images.wrist", frame_hw=(frame_hw, frame_hw), image_size=image_size)
     frame = np.random.default_rng(0).integers(0, 256, (1, frame_hw, frame_hw, 3), dtype=np.uint8)
     batch = np.repeat(frame, 32, axis=0)
     single = timed(lambda: det.score(frame), repeats)
     batched = timed(lambda: det.score(batch), max(3, repeats // 10))
-    return {"arch": arch, "image_size": image_size, "bank_size": bank_size, "single_frame_ms": 1e3 * single,
+    return {"arch": arch, "feature_layer": feature_layer, "image_size": image_size, "bank_size": bank_size,
+            "single_frame_ms": 1e3 * single,
             "single_frame_fps": 1.0 / single, "batch32_fps": 32 / batched}
 
 
@@ -121,8 +123,10 @@ def main() -> None:
     scoring = []
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        for image_size in (96, 128):
-            scoring.append({"threads": threads, **bench_scoring("resnet18", image_size, 128, 5000, args.repeats)})
+        # The paper's final-stage features at 96 px, and cpu-small's layer2 features at 128 px.
+        for feature_layer, image_size in (("layer4", 96), ("layer4", 128), ("layer2", 128)):
+            scoring.append({"threads": threads,
+                            **bench_scoring("resnet18", feature_layer, image_size, 128, 5000, args.repeats)})
     torch.set_num_threads(args.threads)
     faiss.omp_set_num_threads(args.threads)
     results = {

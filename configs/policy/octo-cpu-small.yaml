@@ -21,6 +21,11 @@ policy:
   # FiLM on the instruction in every stem stage: without it the 6000-step run reached the bowls but
   # picked the named one at chance level (20% nominal success).
   use_film: true
+  # Permute the cameras' RGB channels and swap the instruction's colour words to match (75 % of
+  # samples): with one instruction per training layout the policy otherwise recalls the target from
+  # the layout (a probe of the FiLM run at 2500 steps: its first action did not change when the
+  # instruction named another bowl).
+  augment_colour_swap: 0.75
   image_size: 64
   stem_features: [16, 32, 64, 128]
   language_max_length: 16

@@ -154,6 +154,29 @@ def test_film_stem_starts_as_the_plain_stem_and_then_conditions_the_image_tokens
         film(images)
 
 
+def test_colour_swap_recolours_the_cameras_and_renames_the_colour_in_the_instruction():
+    from lerobot_policy_octo.modeling_octo import ColourSwap
+    from lerobot_policy_octo.text_encoder import load_minilm_tokenizer
+
+    tokenizer = load_minilm_tokenizer()
+    names = ("red", "green", "blue")
+    instructions = ["drop the apple in the red bowl", "put it into the blue bowl"] * 8
+    tokens = tokenizer(instructions, padding="max_length", max_length=12, return_tensors="pt")["input_ids"]
+    wrist = torch.zeros(16, 1, 3, 1, 2)
+    wrist[0::2, :, 0, 0, 0] = wrist[1::2, :, 2, 0, 0] = 1.0  # pixel 0: the named bowl, pure red / blue
+    wrist[:, :, :, 0, 1] = torch.tensor([0.1, 0.5, 0.9])  # pixel 1: every channel different
+    torch.manual_seed(0)
+    (new_wrist, new_scene), new_tokens = ColourSwap(names, probability=1.0)([wrist, wrist.clone()], tokens)
+
+    torch.testing.assert_close(new_scene, new_wrist)  # one permutation per sample, for every camera
+    assert not (new_wrist[:, :, :, 0, 1] == wrist[:, :, :, 0, 1]).all(dim=-1).any()  # never the identity
+    decoded = tokenizer.batch_decode(new_tokens, skip_special_tokens=True)
+    for instruction, text, image in zip(instructions, decoded, new_wrist, strict=True):
+        named_now = names[int(image[0, :, 0, 0].argmax())]
+        assert text == instruction.rsplit(" ", 2)[0] + f" {named_now} bowl"
+    assert decoded != instructions
+
+
 def test_instruction_embeddings_are_cached_per_instruction():
     policy, pre, _ = build()
     batch = pre(raw_observation(batch_size=6))
@@ -161,6 +184,24 @@ def test_instruction_embeddings_are_cached_per_instruction():
     policy.model.encode(pre(raw_training_batch(policy.config, 6)), torch.ones(6, 2, dtype=torch.bool))
     assert len(policy.model.text_encoder._cache) == len(TASKS)
     assert batch["observation.language.tokens"].shape[1] == policy.config.language_max_length
+
+
+def test_colour_swap_is_applied_in_training_only():
+    policy, pre, _ = build(augment_colour_swap=1.0)
+    batch = pre(raw_training_batch(policy.config, 6))
+    red_only = batch["observation.language.tokens"][:1].expand(6, -1)  # every sample: the red instruction
+    batch = {**batch, "observation.language.tokens": red_only,
+             "observation.language.attention_mask": batch["observation.language.attention_mask"][:1].expand(6, -1)}
+    encoder = policy.model.text_encoder
+    policy.eval()
+    encoder._cache.clear()
+    policy.model.encode(batch, torch.ones(6, 2, dtype=torch.bool))
+    assert len(encoder._cache) == 1
+    policy.train()
+    torch.manual_seed(0)
+    encoder._cache.clear()
+    policy.model.encode(batch, torch.ones(6, 2, dtype=torch.bool))
+    assert len(encoder._cache) > 1  # the swapped instructions name other bowls
 
 
 def test_tiny_overfit_loss_falls():

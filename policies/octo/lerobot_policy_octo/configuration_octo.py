@@ -39,6 +39,10 @@ class OctoConfig(PreTrainedConfig):
             the history instead of grounding the instruction (0 is Octo's behaviour).
         augment_shift / augment_scale / augment_color: training-only image augmentation: random
             translation (fraction of the image), random zoom-in and brightness/contrast jitter.
+        augment_colour_swap: training only, the probability that a sample's RGB channels are permuted
+            (one of the 5 non-identity permutations, the same for every camera) and the instruction's
+            colour words swapped to match, so that the words, not the scene layout, say which object
+            is meant. ``colour_words`` are the words for pure red, green and blue objects.
     """
 
     n_obs_steps: int = 2
@@ -81,6 +85,8 @@ class OctoConfig(PreTrainedConfig):
     augment_shift: float = 0.08
     augment_scale: float = 0.1
     augment_color: float = 0.1
+    augment_colour_swap: float = 0.0
+    colour_words: tuple[str, ...] = ("red", "green", "blue")
 
     optimizer_lr: float = 3e-4
     optimizer_weight_decay: float = 0.01
@@ -99,6 +105,8 @@ class OctoConfig(PreTrainedConfig):
             )
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
+        if not 0.0 <= self.augment_colour_swap <= 1.0:
+            raise ValueError(f"`augment_colour_swap` must be in [0, 1], got {self.augment_colour_swap}.")
         if not 0.0 <= self.history_dropout <= 1.0:
             raise ValueError(f"`history_dropout` must be in [0, 1], got {self.history_dropout}.")
         if self.dim_model % self.n_heads != 0:
