@@ -38,7 +38,9 @@ output_dir: outputs/train/act-cpu-small
 job_name: act-cpu-small
 seed: 1000
 batch_size: 16
-steps: 3000
+# 1000 steps (16k samples) already succeed on the single task; ACT has no LR schedule, so a longer
+# run's step-1000 checkpoint is the same model.
+steps: 1000
 num_workers: 1
 log_freq: 100
 save_freq: 1000
