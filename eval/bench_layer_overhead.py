@@ -1,0 +1,116 @@
+"""The safety layer's overhead per step, side by side with the bare policy in one run.
+
+    uv run python eval/bench_layer_overhead.py --policy_path=CKPT --detector_path=DET --success_model_path=SM
+
+Three copies of the policy see the same observations of nominal bowl episodes: one bare, one inside a
+SafetyLayer that scores the frame concurrently with the policy, one inside a layer that scores first.
+Each step times the three calls one after another (same frame, same machine load), and the env
+advances with the concurrent layer's action. Reports mean and median times in ms and the mean added
+time as a ratio to the bare policy's mean step, the issue's overhead measure. Torch uses one thread
+per caller.
+"""
+
+import argparse
+import copy
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.envs.utils import preprocess_observation
+from lerobot.utils.import_utils import register_third_party_plugins
+from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
+from lerobot_env_bowl.env import BowlEnv
+from lerobot_env_bowl.record import PolicyActor, RecordConfig
+
+from safety_layer import AnomalyDetector, SafetyLayer, SuccessModel
+from safety_layer.cli.eval import resolve_preset
+
+EPISODE_STEPS = BowlEnvConfig().episode_length  # a bare BowlEnv has no TimeLimit
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy_path", required=True)
+    parser.add_argument("--detector_path", required=True)
+    parser.add_argument("--success_model_path", required=True)
+    parser.add_argument("--threshold", default="conformal", help="the detector's stored operating point")
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--target_colour", default=None, help="for single-task policies, e.g. blue")
+    parser.add_argument("--output", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    register_third_party_plugins()
+    cfg = RecordConfig.__new__(RecordConfig)
+    cfg.env, cfg.device = BowlEnvConfig(target_colour=args.target_colour), "cpu"
+    cfg.policy = PreTrainedConfig.from_pretrained(args.policy_path)
+    cfg.policy.pretrained_path = Path(args.policy_path)
+    bare = PolicyActor(cfg)
+    detector = AnomalyDetector.from_pretrained(args.detector_path)
+    detector.use_threshold(args.threshold)
+    success_model = SuccessModel.load(args.success_model_path)
+    layers = {}
+    for concurrent in (True, False):
+        layer_cfg = resolve_preset("bowl")
+        layer_cfg.concurrent_detection = concurrent
+        layers[concurrent] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post, layer_cfg, detector,
+                                             success_model)
+    env = BowlEnv(target_colour=args.target_colour)
+    times: dict[str, list[float]] = {"policy": [], "layer_sequential": [], "layer_concurrent": []}
+    seed, episode_steps, obs = 0, 0, None
+
+    def new_episode():
+        nonlocal obs
+        obs, _ = env.reset(seed=seed)
+        bare.reset()
+        for layer in layers.values():
+            layer.reset()
+
+    new_episode()
+    while len(times["policy"]) < args.steps:
+        batched = preprocess_observation({"pixels": {k: v[None] for k, v in obs["pixels"].items()},
+                                          "agent_pos": obs["agent_pos"][None]})
+        batched["task"] = [env.task_description]
+        batched = bare.env_pre(batched)
+        step: dict[str, float] = {}
+        with torch.no_grad():
+            start = time.perf_counter()
+            bare.post(bare.policy.select_action(bare.pre(batched)))
+            step["policy"] = time.perf_counter() - start
+            start = time.perf_counter()
+            layers[False].select_action(batched)
+            step["layer_sequential"] = time.perf_counter() - start
+            start = time.perf_counter()
+            action = layers[True].select_action(batched)
+            step["layer_concurrent"] = time.perf_counter() - start
+        # Only steps on which both layers let the policy act compare like with like.
+        if all(layer.records[-1].policy_action is not None for layer in layers.values()):
+            for name, seconds in step.items():
+                times[name].append(seconds)
+        obs, _, terminated, truncated, _ = env.step(bare.env_post({"action": action})["action"][0].cpu().numpy())
+        episode_steps += 1
+        if terminated or truncated or episode_steps >= EPISODE_STEPS:
+            seed, episode_steps = seed + 1, 0
+            new_episode()
+    for layer in layers.values():
+        layer.close()
+    env.close()
+    # Means are the per-step cost of a policy that plans a chunk every few steps (ACT); medians as well.
+    means = {name: 1e3 * float(np.mean(values[5:])) for name, values in times.items()}
+    medians = {name: 1e3 * float(np.median(values[5:])) for name, values in times.items()}
+    result = {
+        "policy": args.policy_path, "detector": args.detector_path, "steps": args.steps, "episodes": seed + 1,
+        "mean_ms": means, "median_ms": medians,
+        "ratio_concurrent": (means["layer_concurrent"] - means["policy"]) / means["policy"],
+        "ratio_sequential": (means["layer_sequential"] - means["policy"]) / means["policy"],
+    }
+    print(json.dumps(result, indent=2))
+    if args.output:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        args.output.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
