@@ -18,12 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.configs.policies import PreTrainedConfig
 from lerobot.envs.utils import preprocess_observation
-from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
-from lerobot_env_bowl.record import PolicyActor, RecordConfig
+from lerobot_env_bowl.record import PolicyActor
 
 from safety_layer import AnomalyDetector, SafetyLayer, SuccessModel
 from safety_layer.cli.eval import resolve_preset
@@ -42,12 +40,7 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    register_third_party_plugins()
-    cfg = RecordConfig.__new__(RecordConfig)
-    cfg.env, cfg.device = BowlEnvConfig(target_colour=args.target_colour), "cpu"
-    cfg.policy = PreTrainedConfig.from_pretrained(args.policy_path)
-    cfg.policy.pretrained_path = Path(args.policy_path)
-    bare = PolicyActor(cfg)
+    bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
     detector = AnomalyDetector.from_pretrained(args.detector_path)
     detector.use_threshold(args.threshold)
     success_model = SuccessModel.load(args.success_model_path)

@@ -9,16 +9,13 @@ drives), median and 90th percentile in ms; processors and the env are not timed.
 import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.configs.policies import PreTrainedConfig
 from lerobot.envs.utils import preprocess_observation
-from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
-from lerobot_env_bowl.record import PolicyActor, RecordConfig
+from lerobot_env_bowl.record import PolicyActor
 
 EPISODE_STEPS = BowlEnvConfig().episode_length  # a bare BowlEnv has no TimeLimit
 
@@ -31,12 +28,7 @@ def main() -> None:
     parser.add_argument("--target_colour", default=None, help="for single-task policies, e.g. blue")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    register_third_party_plugins()
-    cfg = RecordConfig.__new__(RecordConfig)
-    cfg.env, cfg.device = BowlEnvConfig(target_colour=args.target_colour), "cpu"
-    cfg.policy = PreTrainedConfig.from_pretrained(args.policy_path)
-    cfg.policy.pretrained_path = Path(args.policy_path)
-    actor = PolicyActor(cfg)
+    actor = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
     env = BowlEnv(target_colour=args.target_colour)
     times, seed, episode_steps = [], 0, 0
     obs, _ = env.reset(seed=seed)

@@ -14,12 +14,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-from lerobot.configs.policies import PreTrainedConfig
-from lerobot.utils.import_utils import register_third_party_plugins
-from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.constants import BOWL_COLOURS
 from lerobot_env_bowl.env import BowlEnv
-from lerobot_env_bowl.record import PolicyActor, RecordConfig
+from lerobot_env_bowl.record import PolicyActor
 from tqdm import tqdm
 
 
@@ -49,12 +46,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=100_000)
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
-    register_third_party_plugins()
-    cfg = RecordConfig.__new__(RecordConfig)
-    cfg.env, cfg.device = BowlEnvConfig(), "cpu"
-    cfg.policy = PreTrainedConfig.from_pretrained(args.policy_path)
-    cfg.policy.pretrained_path = Path(args.policy_path)
-    actor = PolicyActor(cfg)
+    actor = PolicyActor.from_checkpoint(args.policy_path)
     env, heldout_env = BowlEnv(), BowlEnv(phrasings="heldout")
     results = {"nominal": [], "other_bowl": [], "heldout_phrasing": []}
     for i in tqdm(range(args.n_episodes), desc="policy eval", unit="scene"):

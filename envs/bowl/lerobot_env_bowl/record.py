@@ -103,6 +103,17 @@ class PolicyActor:
         )
         self.env_pre, self.env_post = make_env_pre_post_processors(cfg.env, cfg.policy)
 
+    @classmethod
+    def from_checkpoint(cls, policy_path: str | Path, env: BowlEnvConfig | None = None,
+                        device: str = "cpu") -> "PolicyActor":
+        """An actor for a saved policy (`.../pretrained_model`) outside the `bowl-record` command."""
+        register_third_party_plugins()
+        cfg = RecordConfig.__new__(RecordConfig)  # only the fields PolicyActor reads
+        cfg.env, cfg.device = env or BowlEnvConfig(), device
+        cfg.policy = PreTrainedConfig.from_pretrained(policy_path)
+        cfg.policy.pretrained_path = Path(policy_path)
+        return cls(cfg)
+
     def reset(self) -> None:
         self.policy.reset()
 
