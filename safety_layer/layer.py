@@ -283,10 +283,8 @@ class SafetyLayer:
     def __init__(self, policy, preprocessor, postprocessor, monitor: SafetyMonitor):
         self.policy, self.preprocessor, self.postprocessor = policy, preprocessor, postprocessor
         self.monitor = monitor
-        monitor.on_policy_reset = self._on_ladder_reset
+        monitor.on_policy_reset = self.reset_policy
         self._policy_thread: ThreadPoolExecutor | None = None
-        self._policy_running = False
-        self._reset_requested = False
 
     @classmethod
     def build(cls, policy, preprocessor, postprocessor, config: SafetyLayerConfig,
@@ -334,27 +332,17 @@ class SafetyLayer:
     def _judge_while_policy_runs(self, observation: dict) -> tuple[torch.Tensor | None, float]:
         """The policy acts on a worker thread while this thread judges the same frame. An action whose
         frame is not judged nominal is discarded, and so is a policy error on such a frame (a frame
-        that could not be judged may well break the policy too); a ladder reset waits for the policy."""
+        that could not be judged may well break the policy too). Only called while the ladder is idle,
+        where a step can raise an alarm but never resets the policy, so no reset races the policy call."""
         if self._policy_thread is None:
             self._policy_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="safety-policy")
-        self._policy_running = True
         future = self._policy_thread.submit(self._policy_action, observation)
         try:
             use_policy = self.monitor.observe(observation)
         finally:
             policy_error = future.exception()  # waits for the policy call
-            self._policy_running = False
-        if self._reset_requested:
-            self._reset_requested = False
-            self.reset_policy()
         if not use_policy:
             return None, 0.0
         if policy_error is not None:
             raise policy_error
         return future.result()
-
-    def _on_ladder_reset(self) -> None:
-        if self._policy_running:
-            self._reset_requested = True
-        else:
-            self.reset_policy()

@@ -12,16 +12,22 @@ import torchvision
 from safetensors.torch import load_file
 from torch import nn
 
-FEATURE_DIMS = {"resnet18": 512, "resnet34": 512, "resnet50": 2048}
 FEATURE_LAYERS = ("layer1", "layer2", "layer3", "layer4")
 _STAGE_DIMS = {"resnet18": (64, 128, 256, 512), "resnet34": (64, 128, 256, 512), "resnet50": (256, 512, 1024, 2048)}
+FEATURE_DIMS = {arch: dims[-1] for arch, dims in _STAGE_DIMS.items()}  # the final stage, which DINO trains on
+
+
+def _check_feature_layer(feature_layer: str) -> int:
+    if feature_layer not in FEATURE_LAYERS:
+        raise ValueError(f"unknown feature layer {feature_layer!r}; choose one of {FEATURE_LAYERS}")
+    return FEATURE_LAYERS.index(feature_layer)
 
 
 def feature_dim(arch: str, feature_layer: str = "layer4") -> int:
     """Width of the pooled features of `feature_layer` in `arch`."""
-    if feature_layer not in FEATURE_LAYERS:
-        raise ValueError(f"unknown feature layer {feature_layer!r}; choose one of {FEATURE_LAYERS}")
-    return _STAGE_DIMS[arch][FEATURE_LAYERS.index(feature_layer)]
+    return _STAGE_DIMS[arch][_check_feature_layer(feature_layer)]
+
+
 INITS = ("random", "imagenet", "file")
 
 
@@ -32,11 +38,9 @@ class ResNetTrunk(nn.Module):
     def __init__(self, resnet: torchvision.models.ResNet, feature_layer: str = "layer4"):
         super().__init__()
         self.body = nn.Sequential(*list(resnet.children())[:-1])
-        if feature_layer not in FEATURE_LAYERS:
-            raise ValueError(f"unknown feature layer {feature_layer!r}; choose one of {FEATURE_LAYERS}")
         self.feature_layer = feature_layer
         # body = conv1, bn1, relu, maxpool, layer1..layer4, avgpool
-        self._feature_end = 4 + FEATURE_LAYERS.index(feature_layer) + 1
+        self._feature_end = 4 + _check_feature_layer(feature_layer) + 1
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.body(x).flatten(1)
