@@ -11,8 +11,8 @@ from lerobot_env_bowl.constants import ANOMALY_KEY, ANOMALY_TYPE_KEY, STATE_DIM,
 def make_cfg(root, **kw):
     cfg = rec.RecordConfig.__new__(rec.RecordConfig)  # skip __post_init__'s CLI parsing
     defaults = dict(root=root, n_episodes=2, seed=0, repo_id="local/test", policy=None, anomalies=None,
-                    env=BowlEnvConfig(), resume=False, keep_failures=True, expert_noise=1.0, vcodec="h264",
-                    device="cpu")
+                    env=BowlEnvConfig(), resume=False, keep_failures=True, expert_noise=1.0,
+                    device="cpu", video=rec.RecordConfig.__dataclass_fields__["video"].default_factory())
     for key, value in {**defaults, **kw}.items():
         setattr(cfg, key, value)
     if cfg.anomalies:

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from lerobot.configs import parser
 from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.video import RGBEncoderConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.import_utils import register_third_party_plugins
 from tqdm import tqdm
@@ -57,7 +58,11 @@ class RecordConfig:
     # Keep episodes that failed (needed to fit a success model); false keeps successes only.
     keep_failures: bool = True
     expert_noise: float = 1.0
-    vcodec: str = "h264"
+    # Lossless by default: the anomaly detector is trained on these frames and deployed on raw camera
+    # frames, and LeRobot's default lossy encoding (crf 30, yuv420p) shifts its nominal scores by more
+    # than the gap to many anomalies (README, "Recording for the detector"). `--video.crf=30
+    # --video.pix_fmt=yuv420p` gives LeRobot's defaults, at about a tenth of the size.
+    video: RGBEncoderConfig = field(default_factory=lambda: RGBEncoderConfig(vcodec="h264", pix_fmt="yuv444p", crf=0))
     device: str = "cpu"
 
     def __post_init__(self):
@@ -137,7 +142,7 @@ def _open_dataset(cfg: RecordConfig) -> tuple[LeRobotDataset, list[str], int]:
         if not cfg.resume:
             raise FileExistsError(f"{cfg.root} already exists; pass --resume=true to append episodes to it, "
                                   "or choose a new --root")
-        ds = LeRobotDataset.resume(cfg.repo_id, root=cfg.root, rgb_encoder=_encoder(cfg.vcodec))
+        ds = LeRobotDataset.resume(cfg.repo_id, root=cfg.root, rgb_encoder=cfg.video)
         expected = dataset_features(cfg.env.image_size)
         missing = [k for k in expected if k not in ds.meta.features]
         if missing:
@@ -146,14 +151,8 @@ def _open_dataset(cfg: RecordConfig) -> tuple[LeRobotDataset, list[str], int]:
         return ds, types, ds.meta.total_episodes
     ds = LeRobotDataset.create(cfg.repo_id, fps=cfg.env.fps, features=dataset_features(cfg.env.image_size),
                                root=cfg.root, robot_type="franka_panda", use_videos=True,
-                               rgb_encoder=_encoder(cfg.vcodec))
+                               rgb_encoder=cfg.video)
     return ds, [], 0
-
-
-def _encoder(vcodec: str):
-    from lerobot.configs.video import RGBEncoderConfig
-
-    return RGBEncoderConfig(vcodec=vcodec)
 
 
 def record_episode(env: BowlEnv, actor, seed: int, anomaly_types: list[str]) -> tuple[list[dict], dict]:
