@@ -37,6 +37,7 @@ def main() -> None:
     parser.add_argument("--threshold", default="conformal", help="the detector's stored operating point")
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--target_colour", default=None, help="for single-task policies, e.g. blue")
+    parser.add_argument("--detection_stride", type=int, default=1, help="score every n-th idle frame")
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -48,6 +49,7 @@ def main() -> None:
     for concurrent in (True, False):
         layer_cfg = resolve_preset("bowl")
         layer_cfg.concurrent_detection = concurrent
+        layer_cfg.detection_stride = args.detection_stride
         layers[concurrent] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post, layer_cfg, detector,
                                              success_model)
     env = BowlEnv(target_colour=args.target_colour)
@@ -95,6 +97,7 @@ def main() -> None:
     medians = {name: 1e3 * float(np.median(values[5:])) for name, values in times.items()}
     result = {
         "policy": args.policy_path, "detector": args.detector_path, "steps": args.steps, "episodes": seed + 1,
+        "detection_stride": args.detection_stride,
         "mean_ms": means, "median_ms": medians,
         "ratio_concurrent": (means["layer_concurrent"] - means["policy"]) / means["policy"],
         "ratio_sequential": (means["layer_sequential"] - means["policy"]) / means["policy"],

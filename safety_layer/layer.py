@@ -57,6 +57,15 @@ class SafetyLayerConfig:
     # releases the GIL), so the layer adds little latency. The action is still only executed once its
     # frame is judged nominal; while the ladder is recovering the policy is not run at all.
     concurrent_detection: bool = True
+    # Score every n-th frame while the ladder is idle and the debounce window holds no hit, every frame
+    # otherwise. A chunked policy (ACT) spends most steps popping its queue, so scoring each frame costs
+    # more than the policy; n > 1 trades up to n - 1 frames of detection delay for that cost. Skipped
+    # frames are still checked (present, right shape), so a camera that stops still stops the arm.
+    detection_stride: int = 1
+
+    def __post_init__(self):
+        if self.detection_stride < 1:
+            raise ValueError(f"detection_stride must be >= 1 (1 scores every frame), got {self.detection_stride}")
 
 
 @dataclass
@@ -139,16 +148,19 @@ class SafetyMonitor:
             return True
         record.threshold = float(self.detector.threshold)
         ee_pos, problem = self._read_ee_pos(observation)
-        if problem is None:
-            score, problem = self._score(observation)
-            record.score = score
+        scored = problem is None and not self._skips_scoring(step)
+        if scored:
+            record.score, problem = self._score(observation)
+        elif problem is None:
+            problem = self._frame(observation)[1]
         if problem is not None:
             record.fail_safe, record.stage = problem, int(self.ladder.stage)
             record.stage_name = self.ladder.stage.name
             record.event = f"cannot judge: {problem} -> hold still"
             record.layer_s = time.perf_counter() - start
             return False
-        record.anomaly = self.debouncer.update(score >= record.threshold)
+        # A skipped frame cannot raise the alarm: skipping needs an idle ladder and a window with no hit.
+        record.anomaly = self.debouncer.update(record.score >= record.threshold) if scored else False
         decision = self.ladder.step(ee_pos, record.anomaly)
         record.stage, record.stage_name = int(decision.stage), decision.stage.name
         record.event = decision.event
@@ -157,6 +169,11 @@ class SafetyMonitor:
         self._ladder_translation = decision.translation
         record.layer_s = time.perf_counter() - start
         return decision.translation is None
+
+    def _skips_scoring(self, step: int) -> bool:
+        stride = self.config.detection_stride
+        return (stride > 1 and step % stride != 0 and self.ladder.stage == Stage.NONE
+                and not self.debouncer.has_hits)
 
     def _check_batch(self, observation: dict) -> None:
         state = observation.get(self.config.state_key)

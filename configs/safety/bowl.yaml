@@ -33,3 +33,6 @@ frame_shape: [128, 128, 3]
 detector_latency_budget_s: 2.0
 # Score each frame on this thread while the policy computes its action for the same frame on another.
 concurrent_detection: true
+# Score every frame. A chunked policy whose steps are mostly queue pops (ACT) may use 2-10: frames are
+# then scored every n-th step while nothing is amiss, and every step once a frame is over threshold.
+detection_stride: 1

@@ -65,6 +65,8 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     anomalies: str | None = None
     # Layer preset (robot layout, filter, ladder); default: configs/safety/<env.type>.yaml.
     safety_preset: Path | None = None
+    # Score every n-th frame while nothing is amiss (the preset's `detection_stride`, default 1).
+    detection_stride: int | None = None
     # Write OUT/videos/eval_episode_N.mp4 for the first max_videos episodes.
     videos: bool = False
     max_videos: int = 10
@@ -262,6 +264,9 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
     set_seed(cfg.seed)
     layer_cfg = resolve_preset(cfg.env.type, cfg.safety_preset)
     layer_cfg.detection = cfg.safety
+    if cfg.detection_stride is not None:
+        layer_cfg.detection_stride = cfg.detection_stride
+        layer_cfg.__post_init__()
     success_model = None
     if cfg.safety and detector is None:
         from safety_layer.detector import AnomalyDetector

@@ -19,5 +19,10 @@ class NofMDebounce:
         self._window.append(bool(over_threshold))
         return sum(self._window) >= self.n
 
+    @property
+    def has_hits(self) -> bool:
+        """Whether a frame in the window was over threshold (the alarm may be about to rise)."""
+        return any(self._window)
+
     def reset(self) -> None:
         self._window.clear()

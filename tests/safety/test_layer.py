@@ -157,3 +157,42 @@ def test_recovery_steps_count_against_h_max():
     assert all("budget h_max=12 spent" in r.fail_safe for r in recs[12:])
     assert sum(r.stage != Stage.NONE for r in recs[:12]) + sum(r.policy_action is not None for r in recs[:12]) == 12
     assert all(r.executed_action[:3] == [0.0, 0.0, 0.0] for r in recs[12:])
+
+
+class CountingScorer(BrightnessScorer):
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.calls = 0
+
+    def score(self, frames):
+        self.calls += 1
+        return super().score(frames)
+
+
+def test_detection_stride_scores_every_nth_idle_frame_and_every_frame_once_a_hit_is_pending():
+    scorer = CountingScorer(threshold=0.9)
+    layer = make_layer(scorer, detection_stride=3)
+    env = ReachEnv(anomalies="occluder", occluder_start=1, occluder_steps=5)
+    run_episode(layer, env, seed=0, max_steps=12)
+    scored = [r.step for r in layer.records if not np.isnan(r.score)]
+    assert scorer.calls == len(scored)
+    # The occluder covers frames 1-5 and is first seen on the scheduled frame 3; from that hit on, every
+    # frame is scored while the debounce window holds a hit or the ladder recovers.
+    assert scored[:3] == [0, 3, 4] and 1 not in scored and 2 not in scored
+    first_alarm = next(r.step for r in layer.records if r.anomaly)
+    assert first_alarm == 4 and scored[2:] == list(range(4, len(layer.records)))
+    assert layer.records[first_alarm].stage_name == "ER1"
+
+
+def test_detection_stride_still_holds_still_when_a_skipped_frame_is_missing(obs):
+    layer = make_layer(CountingScorer(threshold=0.9), detection_stride=3)
+    layer.reset()
+    layer.select_action(dict(obs))  # step 0 is scored
+    obs.pop("observation.images.wrist")
+    action = layer.select_action(obs)  # step 1 would be skipped
+    assert "missing camera" in layer.records[-1].fail_safe and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
+
+
+def test_detection_stride_must_be_positive():
+    with pytest.raises(ValueError, match="detection_stride must be >= 1"):
+        SafetyLayerConfig(layout=LAYOUT, detection_stride=0)
