@@ -6,6 +6,7 @@ episode's frames are decoded in one call as uint8, the form score() takes at run
 
 import io
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +18,8 @@ from tqdm import tqdm
 ANOMALY_KEY = "safety.anomaly"
 ANOMALY_TYPE_KEY = "safety.anomaly_type"
 ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
+LOSSLESS_PIX_FMTS = ("yuv444p", "gbrp", "rgb24", "bgr24")
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -54,6 +57,24 @@ class FrameSet:
         return self.type_names[type_id - 1] if type_id - 1 < len(self.type_names) else f"type_{type_id - 1}"
 
 
+def lossy_video_note(feature: dict) -> str | None:
+    """Why frames decoded from this video feature differ from the raw camera frames scored at run time."""
+    if feature.get("dtype") != "video":
+        return None
+    info = feature.get("info") or {}
+    pix_fmt, crf = info.get("video.pix_fmt"), info.get("video.crf")
+    problems = []
+    if pix_fmt is not None and pix_fmt not in LOSSLESS_PIX_FMTS:
+        problems.append(f"pix_fmt {pix_fmt} subsamples colour")
+    if crf is not None and crf > 0:
+        problems.append(f"crf {crf} is lossy")
+    if not problems:
+        return None
+    return (f"{' and '.join(problems)}: the detector learns and calibrates on compressed frames but scores "
+            "raw ones at run time, which raises nominal scores (false alarms). Record detector data "
+            "losslessly (bowl-record's default; LeRobot: pix_fmt yuv444p, crf 0)")
+
+
 def _column(table, name: str) -> np.ndarray:
     values = table.column(name).to_pylist()
     return np.asarray([v[0] if isinstance(v, list) else v for v in values])
@@ -75,6 +96,9 @@ def load_frames(
         )
     if camera_key not in meta.camera_keys:
         raise ValueError(f"{camera_key!r} in {repo_id} is a {meta.features[camera_key]['dtype']} feature, not a camera")
+    note = lossy_video_note(meta.features[camera_key])
+    if note is not None:
+        log.warning("%s %s: %s", repo_id, camera_key, note)
     if meta.total_episodes == 0 or meta.total_frames == 0:
         raise ValueError(f"dataset {repo_id} at {root} is empty (0 episodes / frames)")
     ds = LeRobotDataset(repo_id, root=root, episodes=episodes, video_backend=video_backend, return_uint8=True)

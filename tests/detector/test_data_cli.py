@@ -7,7 +7,7 @@ from synth_data import features
 
 from safety_layer import AnomalyDetector
 from safety_layer.cli.train_detector import run
-from safety_layer.detector.data import load_frames
+from safety_layer.detector.data import load_frames, lossy_video_note
 from safety_layer.detector.train import TrainDetectorConfig, train_detector
 
 CAM = "observation.images.wrist"
@@ -29,6 +29,17 @@ def test_load_frames_decodes_episodes_with_labels(synth_video_datasets):
     assert np.abs(occluded - first).mean() > 5
     only_ep2 = load_frames("local/val", val, CAM, episodes=[2], progress=False)
     assert len(only_ep2) == 16 and (only_ep2.episode_index == 2).all()
+
+
+def test_frames_from_lossy_video_warn_that_live_frames_will_score_higher(synth_video_datasets, caplog):
+    nominal, _ = synth_video_datasets  # written with LeRobot's default (lossy) encoder
+    with caplog.at_level("WARNING"):
+        load_frames("local/nominal", nominal, CAM, progress=False)
+    assert "scores raw ones at run time" in caplog.text
+    lossless = {"dtype": "video", "info": {"video.pix_fmt": "yuv444p", "video.crf": 0}}
+    assert lossy_video_note(lossless) is None
+    assert "pix_fmt yuv420p" in lossy_video_note({"dtype": "video", "info": {"video.pix_fmt": "yuv420p", "video.crf": 0}})
+    assert lossy_video_note({"dtype": "image"}) is None
 
 
 def test_missing_camera_key_lists_what_exists(synth_video_datasets):
