@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 ANOMALY_KEY = "safety.anomaly"
 ANOMALY_TYPE_KEY = "safety.anomaly_type"
+SUCCESS_KEY = "next.success"
 ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
 LOSSLESS_PIX_FMTS = ("yuv444p", "gbrp", "rgb24", "bgr24")
 log = logging.getLogger(__name__)
@@ -32,6 +33,7 @@ class FrameSet:
     anomaly: np.ndarray | None  # bool (N,)
     anomaly_type: np.ndarray | None  # int64 (N,), 0 = none, else 1 + index into type_names
     type_names: list[str]
+    success: np.ndarray | None = None  # bool (N,): the dataset's per-frame `next.success`, when it has one
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -42,7 +44,27 @@ class FrameSet:
             None if self.anomaly is None else self.anomaly[mask],
             None if self.anomaly_type is None else self.anomaly_type[mask],
             self.type_names,
+            None if self.success is None else self.success[mask],
         )
+
+    def successful_episodes(self) -> np.ndarray:
+        """Episodes that reached success at some frame (a failed rollout is not a nominal execution)."""
+        if self.success is None:
+            raise ValueError(f"the dataset has no per-frame {SUCCESS_KEY!r}, so successful episodes are unknown")
+        return np.unique(self.episode_index[self.success])
+
+    def concat(self, other: "FrameSet") -> "FrameSet":
+        """Both sets' frames, `other`'s episodes renumbered after this one's; labels only where both have
+        them (types only with the same type names)."""
+        offset = int(self.episode_index.max()) + 1 if len(self) else 0
+        def both(a, b):
+            return None if a is None or b is None else np.concatenate([a, b])
+        return FrameSet(np.concatenate([self.frames, other.frames]),
+                        np.concatenate([self.episode_index, other.episode_index + offset]),
+                        np.concatenate([self.frame_index, other.frame_index]),
+                        both(self.anomaly, other.anomaly),
+                        both(self.anomaly_type, other.anomaly_type) if self.type_names == other.type_names else None,
+                        self.type_names, both(self.success, other.success))
 
     def select_episodes(self, episodes) -> "FrameSet":
         return self.select(np.isin(self.episode_index, np.asarray(list(episodes))))
@@ -112,6 +134,7 @@ def load_frames(
     anomaly_type = (
         _column(table, ANOMALY_TYPE_KEY).astype(np.int64) if ANOMALY_TYPE_KEY in table.column_names else None
     )
+    success = _column(table, SUCCESS_KEY).astype(bool) if SUCCESS_KEY in table.column_names else None
     frames = np.empty((table.num_rows, *meta.features[camera_key]["shape"]), dtype=np.uint8)
     is_video = camera_key in meta.video_keys
     image_column = None if is_video else table.column(camera_key).to_pylist()
@@ -127,7 +150,7 @@ def load_frames(
         else:
             for r in rows:
                 frames[r] = np.asarray(Image.open(io.BytesIO(image_column[r]["bytes"])).convert("RGB"))
-    return FrameSet(frames, episode_index, frame_index, anomaly, anomaly_type, _type_names(ds.root))
+    return FrameSet(frames, episode_index, frame_index, anomaly, anomaly_type, _type_names(ds.root), success)
 
 
 def _to_hwc_uint8(decoded: torch.Tensor) -> np.ndarray:

@@ -58,7 +58,8 @@ class ThresholdConfig:
     # auto: max_f1 when labelled anomalies are available for fitting, else conformal.
     method: str = "auto"
     false_alarm_rate: float = 0.01
-    # Fraction of nominal episodes held out of the bank for conformal calibration and nominal TNR.
+    # Fraction of nominal episodes held out of the bank for conformal calibration and nominal TNR: of
+    # `rollouts` when given, else of `dataset`.
     calibration_fraction: float = 0.2
     # Fraction of labelled validation episodes used to pick the threshold; the rest is the test set.
     val_fit_fraction: float = 0.5
@@ -72,6 +73,11 @@ class TrainDetectorConfig:
     val: DatasetSpec = field(default_factory=DatasetSpec)
     # Optional labelled test set: when given, all of `val` fits the threshold and metrics come from here.
     test: DatasetSpec = field(default_factory=DatasetSpec)
+    # Optional nominal rollouts of the policy the detector will guard (`bowl-record --policy.path=...`).
+    # A policy's frames differ from the demonstrations' (other heights, pauses, releases), and a threshold
+    # calibrated on demonstrations alone alarms on them. Its successful episodes are split: a
+    # `threshold.calibration_fraction` calibrates the threshold, the rest joins `dataset` in the bank.
+    rollouts: DatasetSpec = field(default_factory=DatasetSpec)
     camera_key: str = "observation.images.wrist"
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
@@ -231,6 +237,22 @@ def _load_labelled(spec: DatasetSpec, name: str, cfg: TrainDetectorConfig, nomin
     return frames
 
 
+def _load_rollouts(cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | None:
+    """The successful episodes of `cfg.rollouts`, or None when none was given."""
+    spec = cfg.rollouts
+    if not (spec.repo_id or spec.root):
+        return None
+    frames = load_frames(spec.repo_id or "local/rollouts", spec.root, cfg.camera_key, spec.episodes,
+                         spec.video_backend, cfg.progress)
+    if frames.frames.shape[1:] != nominal.frames.shape[1:]:
+        raise ValueError(f"rollout frames are {frames.frames.shape[1:]}, nominal ones {nominal.frames.shape[1:]}")
+    successful = frames.successful_episodes()
+    if len(successful) < 2:
+        raise ValueError(f"rollouts {spec.root}: {len(successful)} successful episodes; at least 2 are needed to "
+                         "split them between the bank and the threshold's calibration")
+    return frames.select_episodes(successful)
+
+
 def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     """Runs the whole pipeline; returns the detector and a report dict (metrics, timings, scores)."""
     if not cfg.dataset.repo_id and not cfg.dataset.root:
@@ -247,10 +269,14 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     nominal = load_frames(cfg.dataset.repo_id or "local/nominal", cfg.dataset.root, cfg.camera_key,
                           cfg.dataset.episodes, cfg.dataset.video_backend, cfg.progress)
     val, test = (_load_labelled(spec, name, cfg, nominal) for spec, name in ((cfg.val, "val"), (cfg.test, "test")))
+    rollouts = _load_rollouts(cfg, nominal)
     timings["decode_s"] = time.perf_counter() - t0
     frame_hw = tuple(nominal.frames.shape[1:3])
 
-    if len(nominal.episodes) >= 2 and cfg.threshold.calibration_fraction > 0:
+    if rollouts is not None:
+        bank_eps, calib_eps = split_episodes(rollouts.episodes, cfg.threshold.calibration_fraction, rng)
+        train, calibration = nominal.concat(rollouts.select_episodes(bank_eps)), rollouts.select_episodes(calib_eps)
+    elif len(nominal.episodes) >= 2 and cfg.threshold.calibration_fraction > 0:
         train_eps, calib_eps = split_episodes(nominal.episodes, cfg.threshold.calibration_fraction, rng)
         train, calibration = nominal.select_episodes(train_eps), nominal.select_episodes(calib_eps)
     elif val is not None:
@@ -271,6 +297,9 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     report: dict = {"splits": {
         "bank_episodes": train.episodes.tolist(),
         "calibration_episodes": [] if calibration is None else calibration.episodes.tolist(),
+        "calibration_source": ("none" if calibration is None else
+                               f"rollouts {cfg.rollouts.root or cfg.rollouts.repo_id}" if rollouts is not None
+                               else f"dataset {cfg.dataset.root or cfg.dataset.repo_id}"),
         "val_fit_episodes": [] if val_fit is None else val_fit.episodes.tolist(),
         "val_test_episodes": [] if val_test is None else val_test.episodes.tolist(),
     }}

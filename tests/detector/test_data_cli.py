@@ -109,3 +109,36 @@ def test_cli_with_a_separate_test_set_and_no_finetuning(synth_video_datasets, tm
     assert report["splits"]["val_test_episodes"] == [2, 3] and report["splits"]["val_fit_episodes"] == [0, 1, 2, 3]
     assert report["metrics"]["threshold"]["method"] == "conformal" and "dino" not in report
     assert report["metrics"]["test_frames"]["n_frames"] == 32
+
+
+def test_rollouts_join_the_bank_and_calibrate_the_threshold(synth_video_datasets, tmp_path):
+    nominal, val = synth_video_datasets
+    cfg = draccus.parse(TrainDetectorConfig, args=[
+        f"--dataset.root={nominal}", "--dataset.episodes=[0,1]", f"--rollouts.root={nominal}",
+        "--rollouts.episodes=[2,3]", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
+        "--backbone.image_size=32", "--dino.enabled=false", "--threshold.method=conformal",
+        "--threshold.calibration_fraction=0.5", "--threshold.false_alarm_rate=0.25", "--progress=false",
+    ])
+    report = json.loads((run(cfg) / "report.json").read_text())
+    splits = report["splits"]
+    assert splits["calibration_source"] == f"rollouts {nominal}"
+    # Both dataset episodes and one rollout episode (renumbered after them) in the bank, one calibrating.
+    assert len(splits["bank_episodes"]) == 3 and {0, 1} < set(splits["bank_episodes"])
+    assert len(splits["calibration_episodes"]) == 1 and report["timings"]["bank_frames"] == 3 * 16
+    assert report["metrics"]["calibration_frames"]["n_frames"] == 16
+
+
+def test_frameset_keeps_successful_episodes_and_concatenates_with_renumbered_episodes():
+    from safety_layer.detector.data import FrameSet
+
+    def frameset(episodes, success):
+        n = len(episodes)
+        return FrameSet(np.zeros((n, 2, 2, 3), np.uint8), np.asarray(episodes), np.arange(n), np.zeros(n, bool),
+                        np.zeros(n, np.int64), ["a"], np.asarray(success))
+
+    rollouts = frameset([0, 0, 1, 1, 2, 2], [False, True, False, False, False, True])
+    assert rollouts.successful_episodes().tolist() == [0, 2]
+    both = frameset([0, 0, 1], [False, True, True]).concat(rollouts.select_episodes([0, 2]))
+    assert both.episode_index.tolist() == [0, 0, 1, 2, 2, 4, 4] and len(both.success) == 7
+    with pytest.raises(ValueError, match="no per-frame 'next.success'"):
+        FrameSet(rollouts.frames, rollouts.episode_index, rollouts.frame_index, None, None, []).successful_episodes()
