@@ -1,17 +1,22 @@
 #!/usr/bin/env bash
 # The evaluation behind the README's safety-layer numbers (Tables IV and V) for one policy checkpoint
-# and one trained detector. Each job is single-threaded; two run at a time on a 2-core machine.
+# and one detector. Each job is single-threaded; two run at a time on a 2-core machine.
 #   bash eval/run_safety_evaluation.sh CKPT DETECTOR [N_EPISODES]
 # Environment: OUT (output folder, default outputs/safety_eval), ENV_ARGS (extra --env.* flags, e.g.
 # "--env.target_colour=blue" for a policy without language input), POLICY_EVAL=1 to also run
-# eval/policy_eval.py (instruction following and held-out phrasings, for language-conditioned policies).
+# eval/policy_eval.py (instruction following and held-out phrasings, for language-conditioned policies),
+# N_ROLLOUTS (nominal policy rollouts recorded for the success model, default N_EPISODES),
+# TRAIN_DETECTOR=1 to first train DETECTOR (configs/detector/cpu-small.yaml) on datasets/bowl_expert plus
+# those rollouts, which also calibrate its threshold (DETECTOR_ARGS: extra safety-train-detector flags).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CKPT=${1:?policy checkpoint (.../pretrained_model)}
 DET=${2:?detector directory}
 N=${3:-50}
 OUT=${OUT:-outputs/safety_eval}
+N_ROLLOUTS=${N_ROLLOUTS:-$N}
 read -r -a env_args <<< "${ENV_ARGS:-}"
+read -r -a detector_args <<< "${DETECTOR_ARGS:-}"
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
 mkdir -p "$OUT"
 
@@ -22,12 +27,21 @@ if [[ "${POLICY_EVAL:-0}" == 1 ]]; then
 fi
 # ... while nominal policy rollouts are recorded for the success model.
 rm -rf "$OUT/nominal_rollouts"
-uv run bowl-record --root="$OUT/nominal_rollouts" --policy.path="$CKPT" --n_episodes="$N" --seed=50000 \
+uv run bowl-record --root="$OUT/nominal_rollouts" --policy.path="$CKPT" --n_episodes="$N_ROLLOUTS" --seed=50000 \
     --repo_id=local/policy_nominal "${env_args[@]}" > "$OUT/record.log" 2>&1
 uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
     --dataset.repo_id=local/policy_nominal --dataset.root="$OUT/nominal_rollouts" \
     --output_dir="$OUT/success_model" > "$OUT/fit.log" 2>&1
 wait
+if [[ "${TRAIN_DETECTOR:-0}" == 1 ]]; then
+    uv run safety-train-detector --config_path=configs/detector/cpu-small.yaml \
+        --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert \
+        --rollouts.repo_id=local/policy_nominal --rollouts.root="$OUT/nominal_rollouts" \
+        --threshold.calibration_fraction=0.5 \
+        --val.repo_id=local/bowl_expert_paper_val --val.root=datasets/bowl_expert_paper_val \
+        --test.repo_id=local/bowl_expert_paper_test --test.root=datasets/bowl_expert_paper_test \
+        "${detector_args[@]}" --output_dir="$DET" > "$OUT/detector.log" 2>&1
+fi
 
 # Table IV: the same seeds for every condition.
 common=(--policy.path="$CKPT" --env.type=bowl "${env_args[@]}" --eval.n_episodes="$N" --seed=200000)

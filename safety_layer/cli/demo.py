@@ -88,6 +88,18 @@ def _success_model_source(data: Path, min_successes: int) -> list[str]:
     return ["--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}"]
 
 
+def _detector_rollouts(data: Path) -> list[str]:
+    """The policy's successful nominal rollouts join the bank and calibrate the threshold, as in the
+    paper; with fewer than 2 (a short schedule) the threshold is calibrated on held-out demos instead."""
+    _, succeeded = load_start_poses("local/demo_nominal", data / "nominal", [0, 1, 2])
+    if succeeded.sum() < 2:
+        tqdm.write(f"[note] {int(succeeded.sum())} successful nominal rollouts: the detector's bank and "
+                   "threshold come from the expert demos alone")
+        return []
+    return ["--rollouts.repo_id=local/demo_nominal", f"--rollouts.root={data / 'nominal'}",
+            "--threshold.calibration_fraction=0.5"]
+
+
 def build_steps(cfg: DemoConfig) -> list[Step]:
     out = cfg.output_dir.resolve()
     data, ckpt = out / "datasets", out / "policy"
@@ -109,11 +121,12 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                                                   f"--n_episodes={cfg.n_anomalous_rollouts}",
                                                   f"--seed={cfg.seed + 20_000}", f"--anomalies={cfg.anomalies}",
                                                   "--repo_id=local/demo_anomalous"], data / "anomalous"),
-        Step("train the detector", [_script("safety-train-detector"), f"--config_path={cfg.detector_config}",
-                                    "--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}",
-                                    "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
-                                    f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
-                                    f"--output_dir={out / 'detector'}"], out / "detector"),
+        Step("train the detector", lambda: [_script("safety-train-detector"), f"--config_path={cfg.detector_config}",
+                                            "--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}",
+                                            *_detector_rollouts(data),
+                                            "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
+                                            f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
+                                            f"--output_dir={out / 'detector'}"], out / "detector"),
         Step("fit the success model", lambda: [_script("safety-fit-success-model"),
                                                f"--config_path={cfg.success_model_config}",
                                                *_success_model_source(data, cfg.min_policy_successes),

@@ -49,3 +49,15 @@ def test_finished_steps_are_cached_and_the_rest_run(tmp_path, monkeypatch):
     # One policy success (< min_policy_successes): the success model falls back to the expert demos.
     assert any(a.startswith("--dataset.repo_id=local/demo_expert") for a in ran[0])
     assert tables.count("50.0%") == 3 and (tmp_path / "tables.md").read_text() == tables
+
+
+def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_path, monkeypatch):
+    detector_step = next(s for s in demo.build_steps(demo.DemoConfig(output_dir=tmp_path))
+                         if s.name == "train the detector")
+    rollouts = f"--rollouts.root={(tmp_path / 'datasets/nominal').resolve()}"
+    for outcomes, uses_rollouts in (([True, True, False], True), ([True, False, False], False)):
+        monkeypatch.setattr(demo, "load_start_poses",
+                            lambda repo_id, root, idx, o=outcomes: (np.zeros((3, 3)), np.array(o)))
+        command = detector_step.command()
+        assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in command
+        assert (rollouts in command) == uses_rollouts
