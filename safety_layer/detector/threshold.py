@@ -77,3 +77,46 @@ def conformal_threshold(nominal_scores, false_alarm_rate: float) -> ThresholdRes
         params={"false_alarm_rate": false_alarm_rate, "n_calibration": int(n), "rank": int(rank)},
         stats={"empirical_false_alarm_rate": float((scores >= value).mean())},
     )
+
+
+def debounced_peaks(scores, episode_index, n: int, m: int) -> np.ndarray:
+    """Per episode, the score statistic the N-of-M debounced alarm compares with the threshold: the
+    alarm fires in the episode iff its peak >= threshold. The peak is the maximum, over frames, of the
+    n-th largest score among the last m frames (fewer at the episode's start, as in NofMDebounce)."""
+    scores = _as_scores(scores)
+    episode_index = np.asarray(episode_index).ravel()
+    if episode_index.shape != scores.shape:
+        raise ValueError(f"{episode_index.size} episode ids for {scores.size} scores")
+    peaks = []
+    for ep in np.unique(episode_index):
+        ep_scores = scores[episode_index == ep]
+        windows = [np.sort(ep_scores[max(0, t - m + 1): t + 1])[::-1] for t in range(len(ep_scores))]
+        peaks.append(max((w[n - 1] for w in windows if len(w) >= n), default=-np.inf))
+    return np.asarray(peaks)
+
+
+def rollout_conformal_threshold(nominal_scores, episode_index, rollout_false_alarm_rate: float,
+                                n: int, m: int) -> ThresholdResult:
+    """Split-conformal threshold over held-out nominal episodes at a stated per-episode false-alarm rate.
+
+    Frames of one episode are far from exchangeable (a policy's unusual pass yields a run of high
+    scores), so a per-frame quantile says little about how many nominal episodes will see an alarm.
+    Episodes are exchangeable: the threshold bounds the probability that the debounced alarm fires
+    anywhere in a new nominal episode by the stated rate.
+    """
+    if not 0.0 < rollout_false_alarm_rate < 1.0:
+        raise ValueError(f"rollout_false_alarm_rate must be in (0, 1), got {rollout_false_alarm_rate}")
+    peaks = np.sort(debounced_peaks(nominal_scores, episode_index, n, m))
+    e = peaks.size
+    rank = math.ceil((e + 1) * (1.0 - rollout_false_alarm_rate))
+    if rank > e:
+        raise ValueError(f"{e} calibration episodes cannot certify a per-episode false-alarm rate of "
+                         f"{rollout_false_alarm_rate}: need at least {math.ceil(1 / rollout_false_alarm_rate) - 1}")
+    value = float(np.nextafter(peaks[rank - 1], np.inf))
+    return ThresholdResult(
+        value=value,
+        method="conformal_rollout",
+        params={"rollout_false_alarm_rate": rollout_false_alarm_rate, "n_episodes": int(e), "rank": int(rank),
+                "debounce_n": n, "debounce_m": m},
+        stats={"empirical_rollout_false_alarm_rate": float((peaks >= value).mean())},
+    )

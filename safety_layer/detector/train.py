@@ -5,6 +5,7 @@ would put a test frame's twin in the bank or in the threshold's fitting set.
 """
 
 import copy
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -18,7 +19,12 @@ from safety_layer.detector.data import FrameSet, load_frames
 from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.dino import DinoConfig, train_dino
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
-from safety_layer.detector.threshold import ThresholdResult, conformal_threshold, max_f1_threshold
+from safety_layer.detector.threshold import (
+    ThresholdResult,
+    conformal_threshold,
+    max_f1_threshold,
+    rollout_conformal_threshold,
+)
 
 
 @dataclass
@@ -58,6 +64,9 @@ class ThresholdConfig:
     # auto: max_f1 when labelled anomalies are available for fitting, else conformal.
     method: str = "auto"
     false_alarm_rate: float = 0.01
+    # Per-episode rate for the `conformal_rollout` candidate: the share of held-out nominal episodes in
+    # which the debounced alarm may fire. Needs >= 1/rate - 1 calibration episodes; None skips it.
+    rollout_false_alarm_rate: float | None = 0.05
     # Fraction of nominal episodes held out of the bank for conformal calibration and nominal TNR: of
     # `rollouts` when given, else of `dataset`.
     calibration_fraction: float = 0.2
@@ -123,11 +132,16 @@ def split_labelled(val: FrameSet, fit_fraction: float, rng) -> tuple[FrameSet, F
     return val.select_episodes(fit), val.select_episodes(test)
 
 
-def choose_threshold(cfg: ThresholdConfig, calibration_scores, fit: FrameSet | None, fit_scores) -> tuple:
+def choose_threshold(cfg: ThresholdConfig, calibration: FrameSet | None, calibration_scores, fit: FrameSet | None,
+                     fit_scores) -> tuple:
     """Returns (chosen, all computed candidates by method)."""
     candidates: dict[str, ThresholdResult] = {}
     if calibration_scores is not None:
         candidates["conformal"] = conformal_threshold(calibration_scores, cfg.false_alarm_rate)
+        rate = cfg.rollout_false_alarm_rate
+        if rate is not None and len(calibration.episodes) >= math.ceil(1 / rate) - 1:
+            candidates["conformal_rollout"] = rollout_conformal_threshold(
+                calibration_scores, calibration.episode_index, rate, cfg.debounce_n, cfg.debounce_m)
     if fit is not None and fit.anomaly.any():
         candidates["max_f1"] = max_f1_threshold(fit.anomaly, fit_scores)
     method = cfg.method
@@ -184,7 +198,8 @@ def evaluate(det, cfg, calibration, val_fit, val_test) -> dict:
         "val_fit": score_frames(det, val_fit, cfg.progress, "score val (fit)"),
         "val_test": score_frames(det, val_test, cfg.progress, "score val (test)"),
     }
-    chosen, candidates = choose_threshold(cfg.threshold, scores["calibration"], val_fit, scores["val_fit"])
+    chosen, candidates = choose_threshold(cfg.threshold, calibration, scores["calibration"], val_fit,
+                                          scores["val_fit"])
     det.threshold = chosen.value
     n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
     det.threshold_info = {"method": chosen.method, "params": chosen.params, "stats": chosen.stats,

@@ -2,7 +2,13 @@ import numpy as np
 import pytest
 from sklearn.metrics import precision_recall_curve
 
-from safety_layer.detector.threshold import conformal_threshold, max_f1_threshold
+from safety_layer.detector.metrics import debounced_alarms
+from safety_layer.detector.threshold import (
+    conformal_threshold,
+    debounced_peaks,
+    max_f1_threshold,
+    rollout_conformal_threshold,
+)
 
 
 def test_max_f1_picks_the_separating_score():
@@ -57,3 +63,40 @@ def test_conformal_threshold_refuses_rates_the_data_cannot_certify():
         conformal_threshold(np.arange(50.0), 0.01)
     with pytest.raises(ValueError, match="empty|no scores"):
         conformal_threshold(np.array([]), 0.1)
+
+
+def correlated_episodes(rng, n_episodes, length=30):
+    """Nominal episodes whose frames share an episode-level offset, as a policy's unusual pass does."""
+    offsets = rng.exponential(1.0, n_episodes)
+    scores = np.concatenate([o + rng.normal(0, 0.3, length) for o in offsets])
+    return scores, np.repeat(np.arange(n_episodes), length)
+
+
+def test_debounced_peak_is_where_the_n_of_m_alarm_starts_to_fire():
+    rng = np.random.default_rng(0)
+    scores, episodes = correlated_episodes(rng, 20, length=7)
+    peaks = debounced_peaks(scores, episodes, n=2, m=3)
+    for ep, peak in enumerate(peaks):
+        ep_scores = scores[episodes == ep]
+        for threshold in np.quantile(scores, np.linspace(0, 1, 25)):
+            assert debounced_alarms(ep_scores, threshold, 2, 3).any() == (peak >= threshold)
+    assert debounced_peaks(np.array([5.0]), np.array([0]), n=2, m=3)[0] == -np.inf  # one frame cannot alarm
+
+
+@pytest.mark.parametrize("rate", [0.05, 0.1])
+def test_rollout_conformal_threshold_bounds_the_share_of_nominal_episodes_with_an_alarm(rate):
+    rng = np.random.default_rng(1)
+    calibration, calibration_eps = correlated_episodes(rng, 400)
+    result = rollout_conformal_threshold(calibration, calibration_eps, rate, n=2, m=3)
+    fresh, fresh_eps = correlated_episodes(rng, 2000)
+    fired = np.mean([debounced_alarms(fresh[fresh_eps == e], result.value, 2, 3).any() for e in range(2000)])
+    assert fired <= rate + 0.02 and fired >= rate - 0.03
+    # A per-frame quantile at the same rate lets more nominal episodes alarm than the rate says.
+    per_frame = conformal_threshold(calibration, rate).value
+    assert np.mean([debounced_alarms(fresh[fresh_eps == e], per_frame, 2, 3).any() for e in range(2000)]) > rate + 0.025
+
+
+def test_rollout_conformal_threshold_refuses_rates_the_episodes_cannot_certify():
+    scores, episodes = correlated_episodes(np.random.default_rng(2), 10)
+    with pytest.raises(ValueError, match="10 calibration episodes cannot certify"):
+        rollout_conformal_threshold(scores, episodes, 0.05, n=2, m=3)
