@@ -49,7 +49,8 @@ class ArtifactPath:
 
 @dataclass
 class DetectorArtifact(ArtifactPath):
-    # One of the operating points stored with the detector ("conformal", "max_f1"); None = its default.
+    # An operating point stored with the detector ("conformal", "conformal_rollout", "max_f1") or a
+    # score; None = its default.
     threshold: str | None = None
 
 

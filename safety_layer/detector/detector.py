@@ -71,10 +71,21 @@ class AnomalyDetector:
         """Per-frame decisions (no debounce), bool (B,)."""
         return self.score(frames) >= self.threshold
 
-    def use_threshold(self, method: str) -> None:
+    def use_threshold(self, method: str | float) -> None:
         """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"),
-        so a deployment can trade recall for false alarms without retraining."""
+        or to a given score (a number, e.g. read off the report's sweep), so a deployment can trade
+        recall for false alarms without retraining."""
         candidates = self.threshold_info.get("candidates", {})
+        try:
+            value = float(method)
+        except ValueError:
+            value = None
+        if value is not None:
+            if not np.isfinite(value):
+                raise ValueError(f"a threshold must be a finite score, got {method!r}")
+            self.threshold = value
+            self.threshold_info = {"value": value, "method": "given", "candidates": candidates}
+            return
         if method not in candidates:
             raise ValueError(f"this detector stores no {method!r} threshold; it has {sorted(candidates)}")
         chosen = candidates[method]

@@ -132,3 +132,8 @@ def test_use_threshold_switches_to_a_stored_operating_point(synth_frames):
     assert det.threshold == 9.0 and det.threshold_info["method"] == "conformal"
     with pytest.raises(ValueError, match=r"no 'quantile' threshold; it has \['conformal', 'max_f1'\]"):
         det.use_threshold("quantile")
+    det.use_threshold("5.5")  # a score given on the command line
+    assert det.threshold == 5.5 and det.threshold_info["method"] == "given"
+    assert set(det.threshold_info["candidates"]) == {"conformal", "max_f1"}
+    with pytest.raises(ValueError, match="finite score"):
+        det.use_threshold("nan")
