@@ -2,7 +2,7 @@
 next step reads, cached so that a rerun resumes where the last one stopped.
 
     uv run safety-demo                        # record, train, detect, fit, evaluate; prints the tables
-    uv run safety-demo --output_dir=outputs/demo2 --policy_steps=3000 --n_eval_episodes=20
+    uv run safety-demo --output_dir=outputs/demo2 --policy_steps=6000 --n_eval_episodes=20
 
 Steps: expert demos -> policy training -> nominal and labelled anomalous policy rollouts -> detector ->
 success model -> safety-eval of three conditions (nominal; anomalies without the layer; with it).
@@ -35,7 +35,7 @@ class DemoConfig:
     seed: int = 0
     n_expert_episodes: int = 60
     policy_config: Path = REPO_ROOT / "configs/policy/octo-cpu-small.yaml"
-    policy_steps: int = 1500
+    policy_steps: int = 4000
     n_nominal_rollouts: int = 30
     n_anomalous_rollouts: int = 20
     anomalies: str = "paper"
