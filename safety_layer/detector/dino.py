@@ -8,6 +8,7 @@ paper's code). Only the student backbone is kept afterwards: its pooled output i
 
 import copy
 import math
+import random
 import time
 from dataclasses import dataclass
 
@@ -97,6 +98,10 @@ def train_dino(
         raise ValueError(f"DINO needs at least 2 nominal frames, got {len(frames)}")
     generator = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
+    # lightly's GaussianBlur and RandomSolarization draw from the global NumPy RNG, torchvision from
+    # Python's: without these a rerun with the same seed trains another backbone.
+    np.random.seed(seed)
+    random.seed(seed)
     if cfg.max_frames is not None and len(frames) > cfg.max_frames:
         frames = frames[np.sort(np.random.default_rng(seed).choice(len(frames), cfg.max_frames, replace=False))]
     batch_size = min(cfg.batch_size, len(frames))

@@ -1,3 +1,5 @@
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -84,3 +86,18 @@ def test_dino_runs_through_accelerate(synth_frames):
                      use_accelerate=True)
     history = train_dino(tiny_backbone(), 32, synth_frames[0][:16], 32, cfg, torch.device("cpu"), progress=False)
     assert history["steps"] == 2 and np.isfinite(history["epoch_losses"]).all()
+
+
+def test_dino_with_the_same_seed_trains_the_same_backbone_whatever_the_global_rngs(synth_frames):
+    import random
+
+    start = tiny_backbone()
+    weights = []
+    for global_seed in (1, 2):  # lightly's blur and solarization draw from the global NumPy RNG
+        np.random.seed(global_seed)
+        random.seed(global_seed)
+        backbone = copy.deepcopy(start)
+        run_tiny_dino(backbone, 32, synth_frames[0][:32], 32, epochs=1)
+        weights.append(torch.cat([p.detach().flatten() for p in backbone.parameters()]))
+    assert not torch.equal(weights[0], torch.cat([p.detach().flatten() for p in start.parameters()]))
+    assert torch.equal(weights[0], weights[1])
