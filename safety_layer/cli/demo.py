@@ -35,7 +35,7 @@ class DemoConfig:
     seed: int = 0
     n_expert_episodes: int = 60
     policy_config: Path = REPO_ROOT / "configs/policy/octo-cpu-small.yaml"
-    policy_steps: int = 4000
+    policy_steps: int = 1500
     n_nominal_rollouts: int = 30
     n_anomalous_rollouts: int = 20
     anomalies: str = "paper"
