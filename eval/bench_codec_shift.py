@@ -16,6 +16,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from emit import emit
 from lerobot.configs.video import RGBEncoderConfig
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.record import EPISODES_FILE, ExpertActor, RecordConfig, record, record_episode
@@ -80,10 +81,7 @@ def main() -> None:
             result[name] = {"pixel_gap_mean": float(gap.mean()), "pixel_gap_max": int(gap.max()),
                             "decoded": score_stats(det, decoded)}
         result["raw"] = score_stats(det, raw)
-    print(json.dumps(result, indent=2))
-    if args.output:
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(json.dumps(result, indent=2))
+    emit(result, args.output)
 
 
 if __name__ == "__main__":

@@ -12,12 +12,12 @@ per caller.
 
 import argparse
 import copy
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from emit import emit
 from lerobot.envs.utils import preprocess_observation
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
@@ -102,10 +102,7 @@ def main() -> None:
         "ratio_concurrent": (means["layer_concurrent"] - means["policy"]) / means["policy"],
         "ratio_sequential": (means["layer_sequential"] - means["policy"]) / means["policy"],
     }
-    print(json.dumps(result, indent=2))
-    if args.output:
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(json.dumps(result, indent=2))
+    emit(result, args.output)
 
 
 if __name__ == "__main__":
