@@ -77,13 +77,19 @@ class Step:
         (self.output / ".demo_done").write_text(f"{time.perf_counter() - started:.1f} s\n")
 
 
+def _successful_rollouts(data: Path) -> int:
+    """How many of the recorded nominal policy rollouts succeeded (read without decoding video)."""
+    _, succeeded = load_start_poses("local/demo_nominal", data / "nominal", [0, 1, 2])
+    return int(succeeded.sum())
+
+
 def _success_model_source(data: Path, min_successes: int) -> list[str]:
     """The policy's own nominal rollouts, as in the paper; the expert demos' starts (all successful) when
     a short training schedule left the policy with too few successes to fit a GMM on."""
-    _, succeeded = load_start_poses("local/demo_nominal", data / "nominal", [0, 1, 2])
-    if succeeded.sum() >= min_successes:
+    n_successful = _successful_rollouts(data)
+    if n_successful >= min_successes:
         return ["--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}"]
-    tqdm.write(f"[note] the policy succeeded in {int(succeeded.sum())} nominal rollouts (< {min_successes}): "
+    tqdm.write(f"[note] the policy succeeded in {n_successful} nominal rollouts (< {min_successes}): "
                "fitting the success model on the expert demos' start poses instead")
     return ["--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}"]
 
@@ -91,9 +97,9 @@ def _success_model_source(data: Path, min_successes: int) -> list[str]:
 def _detector_rollouts(data: Path) -> list[str]:
     """The policy's successful nominal rollouts join the bank and calibrate the threshold, as in the
     paper; with fewer than 2 (a short schedule) the threshold is calibrated on held-out demos instead."""
-    _, succeeded = load_start_poses("local/demo_nominal", data / "nominal", [0, 1, 2])
-    if succeeded.sum() < 2:
-        tqdm.write(f"[note] {int(succeeded.sum())} successful nominal rollouts: the detector's bank and "
+    n_successful = _successful_rollouts(data)
+    if n_successful < 2:
+        tqdm.write(f"[note] {n_successful} successful nominal rollouts: the detector's bank and "
                    "threshold come from the expert demos alone")
         return []
     return ["--rollouts.repo_id=local/demo_nominal", f"--rollouts.root={data / 'nominal'}",
