@@ -5,7 +5,7 @@
 # Environment: OUT (output folder, default outputs/safety_eval), ENV_ARGS (extra --env.* flags, e.g.
 # "--env.target_colour=blue" for a policy without language input), POLICY_EVAL=1 to also run
 # eval/policy_eval.py (instruction following and held-out phrasings, for language-conditioned policies),
-# N_ROLLOUTS (nominal policy rollouts recorded for the success model, default N_EPISODES),
+# N_ROLLOUTS (nominal policy rollouts recorded for the success model and the detector, default N_EPISODES),
 # TRAIN_DETECTOR=1 to first train DETECTOR (configs/detector/cpu-small.yaml) on datasets/bowl_expert plus
 # those rollouts, which also calibrate its threshold (DETECTOR_ARGS: extra safety-train-detector flags).
 set -euo pipefail

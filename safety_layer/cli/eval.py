@@ -15,7 +15,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import draccus
@@ -266,8 +266,7 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
     layer_cfg = resolve_preset(cfg.env.type, cfg.safety_preset)
     layer_cfg.detection = cfg.safety
     if cfg.detection_stride is not None:
-        layer_cfg.detection_stride = cfg.detection_stride
-        layer_cfg.__post_init__()
+        layer_cfg = replace(layer_cfg, detection_stride=cfg.detection_stride)  # re-validates
     success_model = None
     if cfg.safety and detector is None:
         from safety_layer.detector import AnomalyDetector

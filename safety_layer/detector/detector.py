@@ -73,7 +73,7 @@ class AnomalyDetector:
 
     def use_threshold(self, method: str | float) -> None:
         """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"),
-        or to a given score (a number, e.g. read off the report's sweep), so a deployment can trade
+        or to a given score (a number, e.g. read off the report's score histogram), so a deployment can trade
         recall for false alarms without retraining."""
         candidates = self.threshold_info.get("candidates", {})
         try:

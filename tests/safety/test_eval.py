@@ -84,6 +84,17 @@ def test_eval_with_safety_on_occluder_suite(monkeypatch, tmp_path):
     assert "index_name: step" in headers and "index_name: sim_time" in headers
 
 
+def test_eval_detection_stride_flag_overrides_the_preset(monkeypatch, tmp_path):
+    scorer = BrightnessScorer(threshold=0.9)
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--anomalies=occluder", "--detection_stride=2",
+                      detector=scorer)
+    assert info["safety"]["layer_config"]["detection_stride"] == 2
+    # The occluder starts on frame 2, a scheduled one, and is still caught on the next.
+    assert info["safety"]["detection_delay_steps"]["values"] == [1, 1]
+    with pytest.raises(ValueError, match="detection_stride must be >= 1"):
+        run_cli(monkeypatch, tmp_path / "zero", "--safety=true", "--detection_stride=0", detector=scorer)
+
+
 def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):
     info, _ = run_cli(monkeypatch, tmp_path, "--safety=false")
     assert info["overall"]["pc_success"] == 100.0
