@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from emit import emit
-from lerobot.envs.utils import preprocess_observation
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.record import PolicyActor
@@ -65,10 +64,7 @@ def main() -> None:
 
     new_episode()
     while len(times["policy"]) < args.steps:
-        batched = preprocess_observation({"pixels": {k: v[None] for k, v in obs["pixels"].items()},
-                                          "agent_pos": obs["agent_pos"][None]})
-        batched["task"] = [env.task_description]
-        batched = bare.env_pre(batched)
+        batched = bare.lerobot_observation(obs, env.task_description)
         step: dict[str, float] = {}
         with torch.no_grad():
             start = time.perf_counter()

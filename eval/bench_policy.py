@@ -12,7 +12,6 @@ import time
 
 import numpy as np
 import torch
-from lerobot.envs.utils import preprocess_observation
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.record import PolicyActor
@@ -34,10 +33,7 @@ def main() -> None:
     obs, _ = env.reset(seed=seed)
     actor.reset()
     while len(times) < args.steps:
-        batched = preprocess_observation({"pixels": {k: v[None] for k, v in obs["pixels"].items()},
-                                          "agent_pos": obs["agent_pos"][None]})
-        batched["task"] = [env.task_description]
-        batch = actor.pre(actor.env_pre(batched))
+        batch = actor.pre(actor.lerobot_observation(obs, env.task_description))
         start = time.perf_counter()
         with torch.no_grad():
             action = actor.policy.select_action(batch)

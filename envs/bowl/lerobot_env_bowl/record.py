@@ -122,15 +122,19 @@ class PolicyActor:
     def reset(self) -> None:
         self.policy.reset()
 
-    @torch.no_grad()
-    def act(self, observation: dict, task: str) -> np.ndarray:
+    def lerobot_observation(self, observation: dict, task: str) -> dict:
+        """One BowlEnv observation as the batch-1 LeRobot observation that the policy preprocessor takes
+        (what lerobot-eval's rollout builds: `preprocess_observation`, the task, the env preprocessor)."""
         from lerobot.envs.utils import preprocess_observation
 
-        batched = {"pixels": {k: v[None] for k, v in observation["pixels"].items()},
-                   "agent_pos": observation["agent_pos"][None]}
-        obs = preprocess_observation(batched)
-        obs["task"] = [task]
-        obs = self.pre(self.env_pre(obs))
+        batched = preprocess_observation({"pixels": {k: v[None] for k, v in observation["pixels"].items()},
+                                          "agent_pos": observation["agent_pos"][None]})
+        batched["task"] = [task]
+        return self.env_pre(batched)
+
+    @torch.no_grad()
+    def act(self, observation: dict, task: str) -> np.ndarray:
+        obs = self.pre(self.lerobot_observation(observation, task))
         action = self.post(self.policy.select_action(obs))
         action = self.env_post({"action": action})["action"]
         return action[0].cpu().numpy()
