@@ -22,7 +22,7 @@ from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.record import PolicyActor
 
-from safety_layer import AnomalyDetector, SafetyLayer, SuccessModel
+from safety_layer import SafetyLayer, SuccessModel, load_detector
 from safety_layer.cli.eval import resolve_preset
 
 EPISODE_STEPS = BowlEnvConfig().episode_length  # a bare BowlEnv has no TimeLimit
@@ -41,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
-    detector = AnomalyDetector.from_pretrained(args.detector_path)
+    detector = load_detector(args.detector_path)
     detector.use_threshold(args.threshold)
     success_model = SuccessModel.load(args.success_model_path)
     layers = {}

@@ -26,13 +26,15 @@ from safety_layer.recovery.success_model import SuccessModel
 
 @runtime_checkable
 class AnomalyScorer(Protocol):
-    """The detector interface the layer relies on (`safety_layer.detector.AnomalyDetector` fits it)."""
+    """The detector interface the layer relies on (`safety_layer.detector.AnomalyDetector` and
+    `MultiCameraDetector` fit it)."""
 
-    camera_key: str
+    camera_keys: tuple[str, ...]
     threshold: float
 
-    def score(self, frames: np.ndarray) -> np.ndarray:
-        """uint8 (B, H, W, 3) frames -> float32 (B,) scores; a frame is anomalous iff score >= threshold."""
+    def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """{camera key: uint8 (B, H, W, 3)} -> {camera key: float (B,) scores}; the frames are anomalous
+        iff the largest camera score >= threshold."""
         ...
 
     def make_debouncer(self) -> NofMDebounce: ...
@@ -74,8 +76,9 @@ class StepRecord:
 
     step: int
     sim_time: float
-    score: float = math.nan
+    score: float = math.nan  # the largest camera score
     threshold: float = math.nan
+    camera_scores: dict[str, float] = field(default_factory=dict)  # each camera's, when there are several
     anomaly: bool = False
     stage: int = 0
     stage_name: str = "NONE"
@@ -150,9 +153,9 @@ class SafetyMonitor:
         ee_pos, problem = self._read_ee_pos(observation)
         scored = problem is None and not self._skips_scoring(step)
         if scored:
-            record.score, problem = self._score(observation)
+            record.score, problem = self._score(observation, record)
         elif problem is None:
-            problem = self._frame(observation)[1]
+            problem = self._views(observation)[1]
         if problem is not None:
             record.fail_safe, record.stage = problem, int(self.ladder.stage)
             record.stage_name = self.ladder.stage.name
@@ -196,9 +199,17 @@ class SafetyMonitor:
             return None, "non-finite EE position"
         return ee_pos, None
 
-    def _frame(self, observation: dict) -> tuple[np.ndarray | None, str | None]:
-        """The detector's camera as uint8 (1, H, W, 3), undoing preprocess_observation's float CHW."""
-        key = self.detector.camera_key
+    def _views(self, observation: dict) -> tuple[dict[str, np.ndarray], str | None]:
+        """Every camera the detector judges, as uint8 (1, H, W, 3); the first problem found, if any."""
+        views = {}
+        for key in self.detector.camera_keys:
+            views[key], problem = self._frame(observation, key)
+            if problem is not None:
+                return views, problem
+        return views, None
+
+    def _frame(self, observation: dict, key: str) -> tuple[np.ndarray | None, str | None]:
+        """One camera as uint8 (1, H, W, 3), undoing preprocess_observation's float CHW."""
         if key not in observation:
             cams = sorted(k for k in observation if "image" in k)
             return None, f"missing camera {key} (observation has {cams})"
@@ -225,22 +236,31 @@ class SafetyMonitor:
             return None, f"camera {key} float frame outside [0, 1]"
         return np.round(frame * 255.0).astype(np.uint8), None
 
-    def _score(self, observation: dict) -> tuple[float, str | None]:
-        frame, problem = self._frame(observation)
+    def _score(self, observation: dict, record: StepRecord) -> tuple[float, str | None]:
+        views, problem = self._views(observation)
         if problem is not None:
             return math.nan, problem
         start = time.perf_counter()
         try:
-            scores = np.asarray(self.detector.score(frame), dtype=np.float64).reshape(-1)
+            by_camera = self.detector.score_views(views)
         except Exception as error:  # any detector failure must stop the arm, not crash or pass through
             return math.nan, f"detector raised {type(error).__name__}: {error}"
         latency = time.perf_counter() - start
-        if scores.shape != (1,) or not np.isfinite(scores[0]):
-            return math.nan, f"detector returned {scores.tolist()} for one frame"
+        if not isinstance(by_camera, dict) or set(by_camera) != set(views):
+            return math.nan, f"detector returned {by_camera!r}, not one score per camera of {sorted(views)}"
+        camera_scores = {}
+        for key, scores in by_camera.items():
+            scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+            if scores.shape != (1,) or not np.isfinite(scores[0]):
+                return math.nan, f"detector returned {scores.tolist()} for one {key} frame"
+            camera_scores[key] = float(scores[0])
+        if len(camera_scores) > 1:
+            record.camera_scores = camera_scores
+        score = max(camera_scores.values())
         if latency > self.config.detector_latency_budget_s:
-            return float(scores[0]), (f"detector took {latency * 1e3:.0f} ms, over the "
-                                      f"{self.config.detector_latency_budget_s * 1e3:.0f} ms budget")
-        return float(scores[0]), None
+            return score, (f"detector took {latency * 1e3:.0f} ms, over the "
+                           f"{self.config.detector_latency_budget_s * 1e3:.0f} ms budget")
+        return score, None
 
     # ---- action side ------------------------------------------------------------------------
     def hold_action(self) -> np.ndarray:

@@ -32,7 +32,7 @@ def make_blueprint(camera_keys: list[str]) -> rrb.Blueprint:
             rrb.Vertical(*cameras, rrb.TextLogView(origin="events", name="decisions")),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="anomaly score vs threshold",
-                                   contents=["safety/score", "safety/threshold"]),
+                                   contents=["safety/score", "safety/threshold", "safety/camera_score/**"]),
                 rrb.TimeSeriesView(name="alarm, recovery stage, ground truth",
                                    contents=["safety/anomaly", "safety/recovery_stage", "env/anomaly"]),
                 rrb.TimeSeriesView(name="action: policy vs executed", contents=["action/**"]),
@@ -79,6 +79,8 @@ class EpisodeRecorder:
             rec.log(camera_entity(key), rr.Image(image).compress(jpeg_quality=self.jpeg_quality))
         if not math.isnan(record.score):
             rec.log("safety/score", rr.Scalars(record.score))
+        for key, score in record.camera_scores.items():  # which camera raised it, with several
+            rec.log(f"safety/camera_score/{key.rsplit('.', 1)[-1]}", rr.Scalars(score))
         if not math.isnan(record.threshold):
             rec.log("safety/threshold", rr.Scalars(record.threshold))
         rec.log("safety/anomaly", rr.Scalars(float(record.anomaly)))
@@ -94,6 +96,8 @@ class EpisodeRecorder:
         text = f"[{record.stage_name}] {record.event}"
         if not math.isnan(record.score):
             text += f" | score {record.score:.3f} vs {record.threshold:.3f}"
+            if record.camera_scores:
+                text += " (" + ", ".join(f"{k.rsplit('.', 1)[-1]} {v:.3f}" for k, v in record.camera_scores.items()) + ")"
         if env_anomaly:
             text += f" | ground truth: {env_anomaly_type or 'anomaly'}"
         level = rr.TextLogLevel.WARN if (record.fail_safe or record.stage) else rr.TextLogLevel.INFO

@@ -58,7 +58,7 @@ class DetectorArtifact(ArtifactPath):
 class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # Detection and recovery on (needs --detector.path, and --success_model.path for ER3).
     safety: bool = False
-    # An AnomalyDetector directory written by safety-train-detector.
+    # A detector directory written by safety-train-detector (one camera, or several with --camera_keys).
     detector: DetectorArtifact = field(default_factory=DetectorArtifact)
     # A success_model.json (or its directory) written by safety-fit-success-model.
     success_model: ArtifactPath = field(default_factory=ArtifactPath)
@@ -269,11 +269,11 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         layer_cfg = replace(layer_cfg, detection_stride=cfg.detection_stride)  # re-validates
     success_model = None
     if cfg.safety and detector is None:
-        from safety_layer.detector import AnomalyDetector
+        from safety_layer.detector import load_detector
 
         if cfg.detector.path is None:
             raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
-        detector = AnomalyDetector.from_pretrained(cfg.detector.path)
+        detector = load_detector(cfg.detector.path)
         if cfg.detector.threshold is not None:
             detector.use_threshold(cfg.detector.threshold)
     if cfg.safety and cfg.success_model.path is not None:

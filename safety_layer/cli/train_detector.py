@@ -2,7 +2,8 @@
 
     uv run safety-train-detector --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal \
         --val.repo_id=local/bowl_val --val.root=datasets/bowl_val --output_dir=outputs/detector \
-        [--config_path=configs/detector/cpu-small.yaml]
+        [--config_path=configs/detector/cpu-small.yaml] \
+        [--camera_keys='[observation.images.wrist,observation.images.scene]']   # one detector per camera
 """
 
 import dataclasses
@@ -11,15 +12,22 @@ from pathlib import Path
 import draccus
 
 from safety_layer.detector.report import write_report
-from safety_layer.detector.train import TrainDetectorConfig, train_detector
+from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
 
 
 def run(cfg: TrainDetectorConfig) -> Path:
     out = Path(cfg.output_dir)
-    det, report = train_detector(cfg)
     config = dataclasses.asdict(cfg)
-    det.extra["train_config"] = config
-    det.save_pretrained(out)
+    if cfg.camera_keys:
+        det, report, member_reports = train_multi_camera(cfg)
+        det.extra["train_config"] = config
+        det.save_pretrained(out)
+        for key, member_report in member_reports.items():
+            write_report(member_report, out / report["members"][key], {**config, "camera_key": key, "camera_keys": None})
+    else:
+        det, report = train_detector(cfg)
+        det.extra["train_config"] = config
+        det.save_pretrained(out)
     write_report(report, out, config)
     return out
 

@@ -2,5 +2,6 @@
 
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.detector import AnomalyDetector
+from safety_layer.detector.multi import MultiCameraDetector, load_detector
 
-__all__ = ["AnomalyDetector", "NofMDebounce"]
+__all__ = ["AnomalyDetector", "MultiCameraDetector", "NofMDebounce", "load_detector"]

@@ -19,7 +19,25 @@ from safety_layer.detector.preprocess import frames_to_tensor, validate_frames
 CONFIG_FILE = "config.json"
 BACKBONE_FILE = "backbone.safetensors"
 BANK_FILE = "bank.safetensors"
+MULTI_CAMERA_FILE = "multi_camera.json"
 FORMAT_VERSION = 1
+
+
+def operating_point(threshold_info: dict, method: str | float) -> tuple[float, dict]:
+    """(threshold, threshold_info) for a stored candidate ("conformal", "max_f1", ...) or a given score."""
+    candidates = threshold_info.get("candidates", {})
+    try:
+        value = float(method)
+    except ValueError:
+        value = None
+    if value is not None:
+        if not np.isfinite(value):
+            raise ValueError(f"a threshold must be a finite score, got {method!r}")
+        return value, {"value": value, "method": "given", "candidates": candidates}
+    if method not in candidates:
+        raise ValueError(f"this detector stores no {method!r} threshold; it has {sorted(candidates)}")
+    chosen = candidates[method]
+    return float(chosen["value"]), {**chosen, "candidates": candidates}
 
 
 class AnomalyDetector:
@@ -75,22 +93,17 @@ class AnomalyDetector:
         """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"),
         or to a given score (a number, e.g. read off the report's score histogram), so a deployment can trade
         recall for false alarms without retraining."""
-        candidates = self.threshold_info.get("candidates", {})
-        try:
-            value = float(method)
-        except ValueError:
-            value = None
-        if value is not None:
-            if not np.isfinite(value):
-                raise ValueError(f"a threshold must be a finite score, got {method!r}")
-            self.threshold = value
-            self.threshold_info = {"value": value, "method": "given", "candidates": candidates}
-            return
-        if method not in candidates:
-            raise ValueError(f"this detector stores no {method!r} threshold; it has {sorted(candidates)}")
-        chosen = candidates[method]
-        self.threshold = float(chosen["value"])
-        self.threshold_info = {**chosen, "candidates": candidates}
+        self.threshold, self.threshold_info = operating_point(self.threshold_info, method)
+
+    @property
+    def camera_keys(self) -> tuple[str, ...]:
+        return (self.camera_key,)
+
+    def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The safety layer's interface: {camera key: scores} for a dict of each camera's frames."""
+        if self.camera_key not in views:
+            raise KeyError(f"no frames of camera {self.camera_key!r} (got {sorted(views)})")
+        return {self.camera_key: self.score(views[self.camera_key])}
 
     def make_debouncer(self) -> NofMDebounce:
         """A fresh N-of-M debouncer with the window this detector was calibrated with."""
@@ -130,6 +143,9 @@ class AnomalyDetector:
         directory = Path(directory)
         config_path = directory / CONFIG_FILE
         if not config_path.is_file():
+            if (directory / MULTI_CAMERA_FILE).is_file():
+                raise ValueError(f"{directory} holds a multi-camera detector: load it with "
+                                 "safety_layer.detector.load_detector(path) or MultiCameraDetector.from_pretrained")
             raise FileNotFoundError(f"{directory} is not a detector directory (no {CONFIG_FILE})")
         cfg = json.loads(config_path.read_text())
         if camera_key is not None and camera_key != cfg["camera_key"]:

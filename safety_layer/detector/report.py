@@ -19,7 +19,7 @@ def _plots(report: dict, out: Path) -> list[str]:
     if val_test is not None and val_test.anomaly.any() and (~val_test.anomaly).any():
         precision, recall, _ = precision_recall_curve(val_test.anomaly, scores["val_test"])
         fig, ax = plt.subplots(figsize=(5, 4))
-        ax.plot(recall, precision, label="fine-tuned" if "dino" in report else "detector")
+        ax.plot(recall, precision, label=_variant_name(report))
         op = report["metrics"]["test_frames"]
         ax.scatter([op["recall"]], [op["precision"]], color="red", zorder=3, label=f"threshold {threshold:.3g}")
         ax.set(xlabel="recall", ylabel="precision", title="PR curve, held-out validation frames", xlim=(0, 1.02), ylim=(0, 1.02))
@@ -39,13 +39,18 @@ def _plots(report: dict, out: Path) -> list[str]:
     for name, s in groups:
         ax.hist(s, bins=bins, alpha=0.5, density=True, label=f"{name} ({len(s)})")
     ax.axvline(threshold, color="red", linestyle="--", label="threshold")
-    ax.set(xlabel="anomaly score (kNN distance, z-scored features)", ylabel="density", title="score histogram")
+    ax.set(xlabel=report.get("score_unit", "anomaly score (kNN distance, z-scored features)"), ylabel="density",
+           title="score histogram")
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "score_histogram.png", dpi=120)
     plt.close(fig)
     written.append("score_histogram.png")
     return written
+
+
+def _variant_name(report: dict) -> str:
+    return "fine-tuned" if "dino" in report or "without_finetuning" in report else "detector"
 
 
 def _fmt(x) -> str:
@@ -62,7 +67,8 @@ def _table(rows: dict, columns: list[str]) -> list[str]:
 def write_report(report: dict, out: Path, config: dict) -> None:
     out = Path(out)
     plots = _plots(report, out)
-    serialisable = {k: v for k, v in report.items() if k not in ("scores", "val_test")}
+    in_memory = ("scores", "val_test", "without_finetuning_scores", "frame_sets")
+    serialisable = {k: v for k, v in report.items() if k not in in_memory}
     serialisable["score_summary"] = {
         k: {"n": len(v), "mean": float(np.mean(v)), "p50": float(np.median(v)), "p99": float(np.quantile(v, 0.99))}
         for k, v in report["scores"].items() if v is not None
@@ -77,12 +83,18 @@ def write_report(report: dict, out: Path, config: dict) -> None:
         f"Camera `{report['camera_key']}`, frames {report['frame_hw'][0]}x{report['frame_hw'][1]}; "
         f"threshold **{thr['value']:.4g}** by `{thr['method']}` {thr['params']} (anomalous iff score >= threshold).",
         "",
-        "## Held-out metrics",
     ]
+    if "members" in report:
+        lines += ["Cameras judged together (anomalous iff any camera's score, divided by its normalizer, reaches "
+                  "the threshold); each camera's own report is in its directory:", ""]
+        lines += [f"- `{key}`: [{sub}/report.md]({sub}/report.md), normalizer {report['normalizers'][key]:.4g}"
+                  for key, sub in report["members"].items()]
+        lines += [""]
+    lines += ["## Held-out metrics"]
     columns_frames = ["n_frames", "n_anomalous", "precision", "recall", "f1", "auroc", "average_precision",
                       "false_positive_rate"]
     columns_roll = ["n_anomalous_rollouts", "n_nominal_rollouts", "tpr", "tnr", "median_delay_frames"]
-    variants = {"fine-tuned" if "dino" in report else "detector": metrics}
+    variants = {_variant_name(report): metrics}
     if "without_finetuning" in report:
         variants["without fine-tuning"] = report["without_finetuning"]
     if any("test_frames" in v for v in variants.values()):

@@ -5,9 +5,11 @@ would put a test frame's twin in the bank or in the threshold's fitting set.
 """
 
 import copy
+import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 
 import numpy as np
 import torch
@@ -19,12 +21,15 @@ from safety_layer.detector.data import FrameSet, load_frames
 from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.dino import DinoConfig, train_dino
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
+from safety_layer.detector.multi import MultiCameraDetector, combined_score, member_dirname
 from safety_layer.detector.threshold import (
     ThresholdResult,
     conformal_threshold,
     max_f1_threshold,
     rollout_conformal_threshold,
 )
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -88,6 +93,10 @@ class TrainDetectorConfig:
     # `threshold.calibration_fraction` calibrates the threshold, the rest joins `dataset` in the bank.
     rollouts: DatasetSpec = field(default_factory=DatasetSpec)
     camera_key: str = "observation.images.wrist"
+    # Several cameras (overrides camera_key): one detector per camera, trained alike on the same episode
+    # splits, judged together (`MultiCameraDetector`: anomalous iff any camera is, in units of its own
+    # nominal quantile). E.g. '[observation.images.wrist,observation.images.scene]'.
+    camera_keys: list[str] | None = None
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     dino: DinoConfig = field(default_factory=DinoConfig)
@@ -198,10 +207,14 @@ def evaluate(det, cfg, calibration, val_fit, val_test) -> dict:
         "val_fit": score_frames(det, val_fit, cfg.progress, "score val (fit)"),
         "val_test": score_frames(det, val_test, cfg.progress, "score val (test)"),
     }
-    chosen, candidates = choose_threshold(cfg.threshold, calibration, scores["calibration"], val_fit,
-                                          scores["val_fit"])
+    return evaluate_scores(det, scores, cfg.threshold, calibration, val_fit, val_test)
+
+
+def evaluate_scores(det, scores: dict, cfg: ThresholdConfig, calibration, val_fit, val_test) -> dict:
+    """Picks `det`'s threshold from the splits' scores and computes the held-out metrics."""
+    chosen, candidates = choose_threshold(cfg, calibration, scores["calibration"], val_fit, scores["val_fit"])
     det.threshold = chosen.value
-    n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
+    n, m = cfg.debounce_n, cfg.debounce_m
     det.threshold_info = {"method": chosen.method, "params": chosen.params, "stats": chosen.stats,
                           "candidates": {k: v.to_dict() for k, v in candidates.items()}}
     result = {"threshold": chosen.to_dict(), "candidates": {k: v.to_dict() for k, v in candidates.items()}}
@@ -233,10 +246,15 @@ def evaluate(det, cfg, calibration, val_fit, val_test) -> dict:
 
 
 def single_frame_fps(det: AnomalyDetector, frame: np.ndarray, repeats: int = 30) -> float:
-    det.score(frame[None])
+    return single_view_set_fps(det, {det.camera_key: frame[None]}, repeats)
+
+
+def single_view_set_fps(det, views: dict[str, np.ndarray], repeats: int = 30) -> float:
+    """Observations per second the safety layer's call (`score_views` on one frame per camera) sustains."""
+    det.score_views(views)
     t0 = time.perf_counter()
     for _ in range(repeats):
-        det.score(frame[None])
+        det.score_views(views)
     return repeats / (time.perf_counter() - t0)
 
 
@@ -320,7 +338,8 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     }}
     if cfg.dino.enabled and cfg.compare_without_finetuning:
         baseline, _ = build_detector(copy.deepcopy(backbone), cfg, bank_frames, frame_hw, device)
-        report["without_finetuning"] = evaluate(baseline, cfg, calibration, val_fit, val_test)["metrics"]
+        without = evaluate(baseline, cfg, calibration, val_fit, val_test)
+        report["without_finetuning"], report["without_finetuning_scores"] = without["metrics"], without["scores"]
     if cfg.dino.enabled:
         report["dino"] = train_dino(backbone, FEATURE_DIMS[cfg.backbone.arch], train.frames,
                                     cfg.backbone.image_size, cfg.dino, device, cfg.seed, cfg.progress)
@@ -333,7 +352,79 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     report["test_source"] = (f"labelled test dataset {cfg.test.root or cfg.test.repo_id}" if test is not None
                              else "validation episodes not used to pick the threshold")
     report.update(metrics=evaluation["metrics"], scores=evaluation["scores"], timings=timings,
-                  val_test=val_test, camera_key=cfg.camera_key, frame_hw=list(frame_hw))
+                  val_test=val_test, camera_key=cfg.camera_key, frame_hw=list(frame_hw),
+                  frame_sets={"calibration": calibration, "val_fit": val_fit, "val_test": val_test})
     det.extra = {"metrics": evaluation["metrics"], "timings": timings,
                  "training": {"dino": report.get("dino"), "backbone": vars(cfg.backbone), "seed": cfg.seed}}
     return det, report
+
+
+def _normalizer(metrics: dict, fallback: float) -> float:
+    """A camera's unit of score: its per-frame conformal threshold (a high nominal quantile)."""
+    conformal = metrics["candidates"].get("conformal")
+    return float(conformal["value"]) if conformal is not None else float(fallback)
+
+
+def _combine_scores(reports: dict[str, dict], key: str, normalizers: dict[str, float]) -> dict:
+    splits = reports[next(iter(reports))][key]
+    return {split: None if splits[split] is None else
+            combined_score({cam: r[key][split] / normalizers[cam] for cam, r in reports.items()}).astype(np.float32)
+            for split in splits}
+
+
+def _check_aligned(reports: dict[str, dict]) -> None:
+    """Every camera's splits must hold the same frames in the same order, or the max over cameras is
+    taken across different moments."""
+    first_key, first = next(iter(reports.items()))
+    for key, report in reports.items():
+        if report["splits"] != first["splits"]:
+            raise ValueError(f"cameras {first_key} and {key} got different episode splits")
+        for split, frames in report["frame_sets"].items():
+            ref = first["frame_sets"][split]
+            if (frames is None) != (ref is None) or frames is not None and not (
+                    np.array_equal(frames.episode_index, ref.episode_index)
+                    and np.array_equal(frames.frame_index, ref.frame_index)):
+                raise ValueError(f"{split} frames of {key} and {first_key} are not the same frames; record the "
+                                 "cameras in the same datasets")
+
+
+def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, dict, dict[str, dict]]:
+    """Trains one detector per `cfg.camera_keys` on the same splits and calibrates their combination.
+
+    Returns the combined detector, its report (same layout as a single camera's) and each camera's report.
+    """
+    keys = list(dict.fromkeys(cfg.camera_keys or []))
+    if len(keys) < 2:
+        raise ValueError(f"camera_keys needs >= 2 distinct cameras for a multi-camera detector, got {keys}")
+    members, reports = {}, {}
+    for key in keys:
+        log.info("training the detector of camera %s", key)
+        members[key], reports[key] = train_detector(replace(cfg, camera_key=key, camera_keys=None))
+    _check_aligned(reports)
+    first = reports[keys[0]]
+    sets = first["frame_sets"]
+    normalizers = {k: _normalizer(reports[k]["metrics"], members[k].threshold) for k in keys}
+    n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
+    det = MultiCameraDetector(members, normalizers, debounce_n=n, debounce_m=m)
+    scores = _combine_scores(reports, "scores", normalizers)
+    evaluation = evaluate_scores(det, scores, cfg.threshold, sets["calibration"], sets["val_fit"], sets["val_test"])
+    report = {"splits": first["splits"], "test_source": first["test_source"], "val_test": sets["val_test"],
+              "camera_key": " + ".join(keys), "frame_hw": first["frame_hw"], "members": {
+                  k: member_dirname(k) for k in keys}, "normalizers": normalizers,
+              "score_unit": "combined score (max over cameras of score / camera normalizer)",
+              "metrics": evaluation["metrics"], "scores": scores}
+    if all("without_finetuning" in r for r in reports.values()):
+        baseline_norm = {k: _normalizer(r["without_finetuning"], r["without_finetuning"]["threshold"]["value"])
+                         for k, r in reports.items()}
+        baseline = SimpleNamespace(threshold=math.nan, threshold_info={})
+        report["without_finetuning"] = evaluate_scores(
+            baseline, _combine_scores(reports, "without_finetuning_scores", baseline_norm), cfg.threshold,
+            sets["calibration"], sets["val_fit"], sets["val_test"])["metrics"]
+    views = {k: reports[k]["val_test"].frames[:1] if reports[k]["val_test"] is not None else
+             reports[k]["frame_sets"]["calibration"].frames[:1] for k in keys}
+    timings = {f"{member_dirname(k)}_train_s": reports[k]["timings"]["total_train_s"] for k in keys}
+    timings["total_train_s"] = sum(timings.values())
+    timings["single_frame_fps"] = single_view_set_fps(det, views)
+    report["timings"] = timings
+    det.extra = {"metrics": evaluation["metrics"], "timings": timings}
+    return det, report, reports

@@ -1,14 +1,15 @@
 import json
+from dataclasses import replace
 
 import draccus
 import numpy as np
 import pytest
 from synth_data import features
 
-from safety_layer import AnomalyDetector
+from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.cli.train_detector import run
 from safety_layer.detector.data import load_frames, lossy_video_note
-from safety_layer.detector.train import TrainDetectorConfig, train_detector
+from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
 
 CAM = "observation.images.wrist"
 
@@ -142,3 +143,33 @@ def test_frameset_keeps_successful_episodes_and_concatenates_with_renumbered_epi
     assert both.episode_index.tolist() == [0, 0, 1, 2, 2, 4, 4] and len(both.success) == 7
     with pytest.raises(ValueError, match="no per-frame 'next.success'"):
         FrameSet(rollouts.frames, rollouts.episode_index, rollouts.frame_index, None, None, []).successful_episodes()
+
+
+def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(synth_video_datasets, tmp_path):
+    nominal, val = synth_video_datasets
+    wrist, scene = CAM, "observation.images.scene"
+    cfg = draccus.parse(TrainDetectorConfig, args=[
+        f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
+        f"--camera_keys=[{wrist},{scene}]", "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
+        "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
+        "--threshold.false_alarm_rate=0.25", "--progress=false",
+    ])
+    out = run(cfg)
+    det = load_detector(out)
+    assert isinstance(det, MultiCameraDetector) and det.camera_keys == (wrist, scene)
+    for sub in ("wrist", "scene"):
+        assert (out / sub / "report.md").is_file() and (out / sub / "config.json").is_file()
+    report = json.loads((out / "report.json").read_text())
+    members = {k: json.loads((out / sub / "report.json").read_text()) for k, sub in report["members"].items()}
+    # Each camera's unit is its own conformal threshold; the combination is calibrated on the same frames.
+    for key, member in members.items():
+        assert det.normalizers[key] == pytest.approx(member["metrics"]["candidates"]["conformal"]["value"])
+        assert member["splits"] == report["splits"]
+    assert det.threshold == pytest.approx(report["metrics"]["threshold"]["value"])
+    assert report["metrics"]["test_frames"]["n_frames"] == members[wrist]["metrics"]["test_frames"]["n_frames"]
+    assert "without_finetuning" in report and "fine-tuned" in (out / "report.md").read_text()
+    views = {k: load_frames("local/val", val, k, progress=False).frames[:6] for k in det.camera_keys}
+    expected = np.maximum(*(det.members[k].score(views[k]) / det.normalizers[k] for k in det.camera_keys))
+    np.testing.assert_allclose(det.score(views), expected, rtol=1e-6)
+    with pytest.raises(ValueError, match="needs >= 2 distinct cameras"):
+        train_multi_camera(replace(cfg, camera_keys=[wrist, wrist]))

@@ -18,9 +18,16 @@ class BrightnessScorer:
         self.camera_key, self.threshold = camera_key, threshold
         self.debounce_n, self.debounce_m = debounce_n, debounce_m
 
+    @property
+    def camera_keys(self) -> tuple[str, ...]:
+        return (self.camera_key,)
+
     def score(self, frames: np.ndarray) -> np.ndarray:
         assert frames.dtype == np.uint8 and frames.ndim == 4 and frames.shape[-1] == 3
         return (1.0 - frames.reshape(len(frames), -1).mean(axis=1) / 255.0).astype(np.float32)
+
+    def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {self.camera_key: self.score(views[self.camera_key])}
 
     def make_debouncer(self) -> NofMDebounce:
         return NofMDebounce(self.debounce_n, self.debounce_m)

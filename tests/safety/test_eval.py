@@ -110,28 +110,64 @@ def test_wilson_interval_known_values():
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
 
 
-def test_eval_loads_a_real_anomaly_detector_from_detector_path(monkeypatch, tmp_path):
-    """The saved AnomalyDetector artifact (random ResNet-18 + a bank of nominal reach frames) via --detector.path."""
-    torch = pytest.importorskip("torch")
-    from reach_kit import ReachEnv
+def reach_detector(camera: str, bank_frames: np.ndarray):
+    """A real AnomalyDetector (random ResNet-18) whose bank holds nominal reach frames of `camera`."""
+    import torch
 
     from safety_layer.detector import AnomalyDetector
     from safety_layer.detector.backbone import build_backbone
     from safety_layer.detector.bank import MemoryBank
 
-    env = ReachEnv()
-    nominal = np.stack([env.reset(seed=s)[0]["pixels"]["wrist"] for s in range(40)])
     det = AnomalyDetector(build_backbone("resnet18", "random"), MemoryBank.from_raw_features(torch.zeros(2, 512)),
-                          arch="resnet18", camera_key="observation.images.wrist", frame_hw=(16, 16),
+                          arch="resnet18", camera_key=f"observation.images.{camera}", frame_hw=(16, 16),
                           image_size=32, debounce_n=2, debounce_m=2)
-    det.bank = MemoryBank.from_raw_features(det.features(nominal[:30]))
-    held_out = det.score(nominal[30:]).max()
+    det.bank = MemoryBank.from_raw_features(det.features(bank_frames))
+    return det
+
+
+def reach_frames(camera: str, n: int) -> np.ndarray:
+    from reach_kit import ReachEnv
+
+    env = ReachEnv()
+    return np.stack([env.reset(seed=s)[0]["pixels"][camera] for s in range(n)])
+
+
+def covered_wrist_threshold(det) -> float:
+    """Halfway between the highest held-out nominal score and a covered lens's score."""
+    held_out = det.score(reach_frames("wrist", 40)[30:]).max()
     covered = det.score(np.zeros((1, 16, 16, 3), np.uint8))[0]
     assert covered > held_out
-    det.threshold = float((held_out + covered) / 2)
+    return float((held_out + covered) / 2)
+
+
+def test_eval_loads_a_real_anomaly_detector_from_detector_path(monkeypatch, tmp_path):
+    """The saved AnomalyDetector artifact via --detector.path."""
+    det = reach_detector("wrist", reach_frames("wrist", 30))
+    det.threshold = covered_wrist_threshold(det)
     det.save_pretrained(tmp_path / "det")
 
     info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--anomalies=occluder",
                       f"--detector.path={tmp_path / 'det'}")
     assert info["safety"]["stage_attempts"]["ER1"] == 2 and info["overall"]["pc_success"] == 100.0
     assert info["safety"]["false_alarm_frames"]["k"] == 0
+
+
+def test_eval_loads_a_multi_camera_detector_and_logs_each_cameras_score(monkeypatch, tmp_path):
+    from safety_layer.detector import MultiCameraDetector
+
+    wrist = reach_detector("wrist", reach_frames("wrist", 30))
+    # The reach scene camera shows a constant image: sensor noise gives its bank a spread to z-score by.
+    rng = np.random.default_rng(0)
+    noisy = np.clip(reach_frames("scene", 30).astype(int) + rng.integers(-3, 4, (30, 16, 16, 3)), 0, 255)
+    scene = reach_detector("scene", noisy[:20].astype(np.uint8))
+    units = {wrist.camera_key: covered_wrist_threshold(wrist),
+             scene.camera_key: 2.0 * float(scene.score(noisy[20:].astype(np.uint8)).max())}
+    MultiCameraDetector({d.camera_key: d for d in (wrist, scene)}, units, threshold=1.0, debounce_n=2,
+                        debounce_m=2).save_pretrained(tmp_path / "det")
+
+    info, out = run_cli(monkeypatch, tmp_path, "--safety=true", "--anomalies=occluder",
+                        f"--detector.path={tmp_path / 'det'}")
+    assert info["safety"]["stage_attempts"]["ER1"] == 2 and info["overall"]["pc_success"] == 100.0
+    assert info["safety"]["false_alarm_frames"]["k"] == 0
+    rows = rrd_entities(sorted(out.glob("**/*.rrd"))[0])
+    assert rows["/safety/camera_score/wrist"] == rows["/safety/camera_score/scene"] == rows["/safety/score"] > 0

@@ -8,6 +8,7 @@ import torch
 from conftest import BrightnessScorer
 from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
+from safety_layer.detector import MultiCameraDetector
 from safety_layer.layer import SafetyLayer, SafetyLayerConfig
 from safety_layer.recovery.ladder import RecoveryConfig, Stage
 
@@ -196,3 +197,37 @@ def test_detection_stride_still_holds_still_when_a_skipped_frame_is_missing(obs)
 def test_detection_stride_must_be_positive():
     with pytest.raises(ValueError, match="detection_stride must be >= 1"):
         SafetyLayerConfig(layout=LAYOUT, detection_stride=0)
+
+
+def two_camera_detector(wrist_unit=0.9, scene_unit=0.9):
+    wrist, scene = "observation.images.wrist", "observation.images.scene"
+    return MultiCameraDetector({wrist: BrightnessScorer(wrist), scene: BrightnessScorer(scene)},
+                               {wrist: wrist_unit, scene: scene_unit}, threshold=1.0, debounce_n=2, debounce_m=2)
+
+
+def test_a_multi_camera_detector_alarms_on_the_camera_that_sees_the_anomaly():
+    layer = make_layer(two_camera_detector())
+    env = ReachEnv(anomalies="occluder", occluder_start=2, occluder_steps=6)  # the wrist goes dark
+    assert run_episode(layer, env, seed=0, max_steps=40)
+    records = layer.records
+    first_alarm = next(i for i, r in enumerate(records) if r.anomaly)
+    assert first_alarm == 3 and records[first_alarm].stage_name == "ER1"
+    for r in records:
+        if r.camera_scores:
+            assert set(r.camera_scores) == {"observation.images.wrist", "observation.images.scene"}
+            assert r.score == max(r.camera_scores.values())
+    occluded = records[2].camera_scores
+    assert occluded["observation.images.wrist"] >= 1.0 > occluded["observation.images.scene"]
+    # The same episode with the wrist's unit so large that its darkness stays below 1: no alarm.
+    quiet = make_layer(two_camera_detector(wrist_unit=10.0))
+    run_episode(quiet, ReachEnv(anomalies="occluder", occluder_start=2, occluder_steps=6), seed=0, max_steps=40)
+    assert not any(r.anomaly for r in quiet.records)
+
+
+def test_a_multi_camera_detector_holds_still_when_any_camera_is_missing(obs):
+    layer = make_layer(two_camera_detector())
+    layer.reset()
+    obs.pop("observation.images.scene")
+    action = layer.select_action(obs)
+    assert "missing camera observation.images.scene" in layer.records[-1].fail_safe
+    assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
