@@ -169,6 +169,9 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
         "anomaly_types": sorted(types), "gt_anomalous": onset is not None, "gt_onset_step": onset,
         "first_alarm_step": first_alarm, "detection_delay_steps": delay,
+        # With several cameras: those over threshold when the alarm first rose (who saw it).
+        "first_alarm_cameras": [] if first_alarm is None else sorted(
+            k for k, v in records[first_alarm].camera_scores.items() if v >= records[first_alarm].threshold),
         "false_alarm_steps": int(sum(a and not g for a, g in zip(alarms, labels, strict=False))),
         "gt_nominal_steps": int(sum(not g for g in labels)),
         "stages_run": stages_run, "last_stage": stages_run[-1] if stages_run else None,

@@ -169,5 +169,6 @@ def test_eval_loads_a_multi_camera_detector_and_logs_each_cameras_score(monkeypa
                         f"--detector.path={tmp_path / 'det'}")
     assert info["safety"]["stage_attempts"]["ER1"] == 2 and info["overall"]["pc_success"] == 100.0
     assert info["safety"]["false_alarm_frames"]["k"] == 0
+    assert [e["first_alarm_cameras"] for e in info["per_episode"]] == [["observation.images.wrist"]] * 2
     rows = rrd_entities(sorted(out.glob("**/*.rrd"))[0])
     assert rows["/safety/camera_score/wrist"] == rows["/safety/camera_score/scene"] == rows["/safety/score"] > 0
