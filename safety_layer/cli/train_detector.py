@@ -20,14 +20,13 @@ def run(cfg: TrainDetectorConfig) -> Path:
     config = dataclasses.asdict(cfg)
     if cfg.camera_keys:
         det, report, member_reports = train_multi_camera(cfg)
-        det.extra["train_config"] = config
-        det.save_pretrained(out)
-        for key, member_report in member_reports.items():
-            write_report(member_report, out / report["members"][key], {**config, "camera_key": key, "camera_keys": None})
     else:
-        det, report = train_detector(cfg)
-        det.extra["train_config"] = config
-        det.save_pretrained(out)
+        (det, report), member_reports = train_detector(cfg), {}
+    det.extra["train_config"] = config
+    det.save_pretrained(out)
+    for key, member_report in member_reports.items():
+        member_config = {**config, "camera_key": key, "camera_keys": None}
+        write_report(member_report, out / report["members"][key], member_config)
     write_report(report, out, config)
     return out
 
