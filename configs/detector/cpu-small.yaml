@@ -3,6 +3,11 @@
 # on the bowl paper suite they separate anomalies better than the final stage (frame AUROC 0.77 vs
 # 0.64 in a side-by-side probe), and scoring stops after layer2, about half the network.
 camera_key: observation.images.wrist
+# The bowl scene's fixed camera sees the arm and the background in its upper half and the table in its
+# lower half. Judging the lower half only raised that camera's frame AUROC on the paper suite from 0.70
+# to 0.77 (bowl upside down 0.58 -> 0.79) in a side-by-side probe. Used when that camera is trained.
+camera_rois:
+  observation.images.scene: [0.5, 0.0, 1.0, 1.0]
 device: auto
 # One thread: on a shared 2-core machine a second thread oversubscribes the cores (2.7x slower DINO steps).
 num_threads: 1

@@ -14,7 +14,7 @@ from safetensors.torch import load_file, save_file
 from safety_layer.detector.backbone import ResNetTrunk, build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.debounce import NofMDebounce
-from safety_layer.detector.preprocess import frames_to_tensor, validate_frames
+from safety_layer.detector.preprocess import frames_to_tensor, validate_frames, validate_roi
 
 CONFIG_FILE = "config.json"
 BACKBONE_FILE = "backbone.safetensors"
@@ -47,7 +47,7 @@ class AnomalyDetector:
         self, backbone: ResNetTrunk, bank: MemoryBank, *, arch: str, camera_key: str, frame_hw: tuple[int, int],
         image_size: int, threshold: float = float("inf"), threshold_info: dict | None = None,
         debounce_n: int = 2, debounce_m: int = 3, batch_size: int = 64, device: str | torch.device = "cpu",
-        extra: dict | None = None,
+        roi: tuple[float, float, float, float] | None = None, extra: dict | None = None,
     ):
         expected_dim = feature_dim(arch, backbone.feature_layer)
         if expected_dim != bank.dim:
@@ -59,6 +59,8 @@ class AnomalyDetector:
         self.bank = bank
         self.arch, self.camera_key = arch, camera_key
         self.frame_hw, self.image_size = tuple(frame_hw), image_size
+        # The part of the frame that is looked at (top, left, bottom, right fractions); None = all of it.
+        self.roi = validate_roi(roi)
         self.threshold = float(threshold)
         self.threshold_info = threshold_info or {}
         self.debounce_n, self.debounce_m = debounce_n, debounce_m
@@ -75,7 +77,7 @@ class AnomalyDetector:
         frames = validate_frames(frames, self.frame_hw)
         out = [
             self.backbone.features(
-                frames_to_tensor(frames[i : i + self.batch_size], self.image_size, self.device)
+                frames_to_tensor(frames[i : i + self.batch_size], self.image_size, self.device, self.roi)
             ).cpu()
             for i in range(0, len(frames), self.batch_size)
         ]
@@ -117,6 +119,7 @@ class AnomalyDetector:
             "camera_key": self.camera_key,
             "frame_hw": list(self.frame_hw),
             "image_size": self.image_size,
+            "roi": None if self.roi is None else list(self.roi),
             "feature_dim": self.feature_dim,
             "threshold": self.threshold,
             "threshold_info": self.threshold_info,
@@ -172,11 +175,11 @@ class AnomalyDetector:
             k=bank_params["k"], ivf_nlist=bank_params["ivf_nlist"], ivf_nprobe=bank_params["ivf_nprobe"],
             hnsw_m=bank_params["hnsw_m"],
         )
-        known = {"format_version", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "feature_dim", "threshold",
-                 "threshold_info", "debounce", "bank"}
+        known = {"format_version", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi", "feature_dim",
+                 "threshold", "threshold_info", "debounce", "bank"}
         return cls(
             backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
             image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
-            debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device,
+            debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device, roi=cfg.get("roi"),
             extra={k: v for k, v in cfg.items() if k not in known},
         )

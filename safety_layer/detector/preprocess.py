@@ -33,11 +33,42 @@ def validate_frames(frames: np.ndarray, expected_hw: tuple[int, int] | None = No
     return np.ascontiguousarray(frames)
 
 
-def frames_to_tensor(frames_uint8: np.ndarray, image_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
-    """uint8 (B, H, W, 3) -> ImageNet-normalised float (B, 3, image_size, image_size)."""
+def validate_roi(roi) -> tuple[float, float, float, float] | None:
+    """A region of interest as (top, left, bottom, right) fractions of the frame, or None for the whole frame."""
+    if roi is None:
+        return None
+    try:
+        top, left, bottom, right = (float(v) for v in roi)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"a region of interest is [top, left, bottom, right] as fractions of the frame, got {roi!r}") from None
+    if not (0.0 <= top < bottom <= 1.0 and 0.0 <= left < right <= 1.0):
+        raise ValueError(f"region of interest {list(roi)} must satisfy 0 <= top < bottom <= 1 and "
+                         "0 <= left < right <= 1 (fractions of the frame, e.g. [0.5, 0, 1, 1] for the lower half)")
+    return top, left, bottom, right
+
+
+def crop_roi(frames: np.ndarray, roi: tuple[float, float, float, float] | None) -> np.ndarray:
+    """The region of interest of uint8 (B, H, W, 3) frames (all of them when roi is None)."""
+    if roi is None:
+        return frames
+    top, left, bottom, right = roi
+    h, w = frames.shape[1:3]
+    rows = slice(round(top * h), max(round(bottom * h), round(top * h) + 1))
+    cols = slice(round(left * w), max(round(right * w), round(left * w) + 1))
+    return frames[:, rows, cols]
+
+
+def frames_to_tensor(frames_uint8: np.ndarray, image_size: int, device: torch.device | str = "cpu",
+                     roi: tuple[float, float, float, float] | None = None) -> torch.Tensor:
+    """uint8 (B, H, W, 3) -> ImageNet-normalised float (B, 3, image_size, image_size), or with a region of
+    interest its crop at the same scale (the whole frame would be image_size square)."""
+    h, w = frames_uint8.shape[1:3]
+    frames_uint8 = np.ascontiguousarray(crop_roi(frames_uint8, roi))
+    size = (max(1, round(image_size * frames_uint8.shape[1] / h)), max(1, round(image_size * frames_uint8.shape[2] / w)))
     x = torch.from_numpy(frames_uint8).to(device).permute(0, 3, 1, 2).float().div_(255.0)
-    if x.shape[-2:] != (image_size, image_size):
-        x = F.interpolate(x, size=(image_size, image_size), mode="bilinear", antialias=True, align_corners=False)
+    if x.shape[-2:] != size:
+        x = F.interpolate(x, size=size, mode="bilinear", antialias=True, align_corners=False)
     mean = torch.tensor(IMAGENET_MEAN, device=x.device).view(1, 3, 1, 1)
     std = torch.tensor(IMAGENET_STD, device=x.device).view(1, 3, 1, 1)
     return (x - mean) / std

@@ -80,7 +80,8 @@ def write_report(report: dict, out: Path, config: dict) -> None:
     thr = metrics["threshold"]
     lines = [
         "# Anomaly detector report", "",
-        f"Camera `{report['camera_key']}`, frames {report['frame_hw'][0]}x{report['frame_hw'][1]}; "
+        f"Camera `{report['camera_key']}`, frames {report['frame_hw'][0]}x{report['frame_hw'][1]}"
+        + (f" (region of interest {report['roi']}: top, left, bottom, right)" if report.get("roi") else "") + "; "
         f"threshold **{thr['value']:.4g}** by `{thr['method']}` {thr['params']} (anomalous iff score >= threshold).",
         "",
     ]

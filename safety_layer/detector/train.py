@@ -22,6 +22,7 @@ from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.dino import DinoConfig, train_dino
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
 from safety_layer.detector.multi import MultiCameraDetector, combined_score, member_dirname
+from safety_layer.detector.preprocess import crop_roi, validate_roi
 from safety_layer.detector.threshold import (
     ThresholdResult,
     conformal_threshold,
@@ -97,6 +98,11 @@ class TrainDetectorConfig:
     # splits, judged together (`MultiCameraDetector`: anomalous iff any camera is, in units of its own
     # nominal quantile). E.g. '[observation.images.wrist,observation.images.scene]'.
     camera_keys: list[str] | None = None
+    # The part of a camera's frame the detector looks at, [top, left, bottom, right] as fractions, by
+    # camera key; cameras not named use the whole frame. A fixed camera whose upper half shows only the
+    # moving arm and the background judges the workspace better from the lower half: the arm's poses no
+    # longer dominate the nearest-neighbour distance, and a bowl is a larger share of the pooled feature.
+    camera_rois: dict[str, list[float]] = field(default_factory=dict)
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     dino: DinoConfig = field(default_factory=DinoConfig)
@@ -169,7 +175,7 @@ def build_detector(backbone, cfg: TrainDetectorConfig, bank_frames: FrameSet, fr
         backbone, MemoryBank.from_raw_features(torch.zeros(2, feature_dim(cfg.backbone.arch, backbone.feature_layer))),
         arch=cfg.backbone.arch, camera_key=cfg.camera_key, frame_hw=frame_hw, image_size=cfg.backbone.image_size,
         debounce_n=cfg.threshold.debounce_n, debounce_m=cfg.threshold.debounce_m, batch_size=cfg.batch_size,
-        device=device,
+        device=device, roi=cfg.camera_rois.get(cfg.camera_key),
     )
     t0 = time.perf_counter()
     raw = extract(probe, bank_frames.frames, cfg.progress, "bank features")
@@ -286,10 +292,26 @@ def _load_rollouts(cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | No
     return frames.select_episodes(successful)
 
 
+def _check_rois(cfg: TrainDetectorConfig) -> None:
+    """Every region of interest is well formed and names a camera of the nominal dataset, so a misspelt
+    key fails here instead of silently training on the whole frame."""
+    if not cfg.camera_rois:
+        return
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    cameras = LeRobotDatasetMetadata(cfg.dataset.repo_id or "local/nominal", root=cfg.dataset.root).camera_keys
+    for key, roi in cfg.camera_rois.items():
+        if key not in cameras:
+            raise KeyError(f"camera_rois names {key!r}, which is not a camera of {cfg.dataset.root or cfg.dataset.repo_id}"
+                           f" (its cameras: {cameras})")
+        validate_roi(roi)
+
+
 def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     """Runs the whole pipeline; returns the detector and a report dict (metrics, timings, scores)."""
     if not cfg.dataset.repo_id and not cfg.dataset.root:
         raise ValueError("give the nominal dataset: --dataset.repo_id=local/NAME --dataset.root=DIR")
+    _check_rois(cfg)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(cfg.seed)
@@ -305,6 +327,7 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     rollouts = _load_rollouts(cfg, nominal)
     timings["decode_s"] = time.perf_counter() - t0
     frame_hw = tuple(nominal.frames.shape[1:3])
+    roi = validate_roi(cfg.camera_rois.get(cfg.camera_key))
 
     if rollouts is not None:
         bank_eps, calib_eps = split_episodes(rollouts.episodes, cfg.threshold.calibration_fraction, rng)
@@ -341,7 +364,7 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
         without = evaluate(baseline, cfg, calibration, val_fit, val_test)
         report["without_finetuning"], report["without_finetuning_scores"] = without["metrics"], without["scores"]
     if cfg.dino.enabled:
-        report["dino"] = train_dino(backbone, FEATURE_DIMS[cfg.backbone.arch], train.frames,
+        report["dino"] = train_dino(backbone, FEATURE_DIMS[cfg.backbone.arch], crop_roi(train.frames, roi),
                                     cfg.backbone.image_size, cfg.dino, device, cfg.seed, cfg.progress)
         timings["dino_s"] = report["dino"]["seconds"]
     det, bank_timings = build_detector(backbone, cfg, bank_frames, frame_hw, device)
@@ -353,6 +376,7 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
                              else "validation episodes not used to pick the threshold")
     report.update(metrics=evaluation["metrics"], scores=evaluation["scores"], timings=timings,
                   val_test=val_test, camera_key=cfg.camera_key, frame_hw=list(frame_hw),
+                  roi=None if roi is None else list(roi),
                   frame_sets={"calibration": calibration, "val_fit": val_fit, "val_test": val_test})
     det.extra = {"metrics": evaluation["metrics"], "timings": timings,
                  "training": {"dino": report.get("dino"), "backbone": vars(cfg.backbone), "seed": cfg.seed}}

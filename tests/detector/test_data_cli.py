@@ -68,6 +68,7 @@ def test_training_without_a_nominal_dataset_fails_clearly():
 def test_presets_parse_with_draccus():
     cfg = draccus.parse(TrainDetectorConfig, config_path="configs/detector/cpu-small.yaml", args=["--dino.epochs=3"])
     assert cfg.backbone.arch == "resnet18" and cfg.backbone.init == "random" and cfg.dino.epochs == 3
+    assert cfg.camera_rois == {"observation.images.scene": [0.5, 0.0, 1.0, 1.0]}
     paper = draccus.parse(TrainDetectorConfig, config_path="configs/detector/paper.yaml", args=[])
     assert paper.backbone.arch == "resnet50" and paper.dino.output_dim == 65536
     assert paper.dino.warmup_teacher_temp != paper.dino.teacher_temp
@@ -150,7 +151,8 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     wrist, scene = CAM, "observation.images.scene"
     cfg = draccus.parse(TrainDetectorConfig, args=[
         f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
-        f"--camera_keys=[{wrist},{scene}]", "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
+        f"--camera_keys=[{wrist},{scene}]", f"--camera_rois={{{scene}: [0.5, 0, 1, 1]}}",
+        "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
         "--threshold.false_alarm_rate=0.25", "--progress=false",
     ])
@@ -159,6 +161,9 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     assert isinstance(det, MultiCameraDetector) and det.camera_keys == (wrist, scene)
     for sub in ("wrist", "scene"):
         assert (out / sub / "report.md").is_file() and (out / sub / "config.json").is_file()
+    # The scene camera judges its region of interest only, the wrist camera its whole frame.
+    assert det.members[scene].roi == (0.5, 0.0, 1.0, 1.0) and det.members[wrist].roi is None
+    assert "region of interest [0.5, 0.0, 1.0, 1.0]" in (out / "scene" / "report.md").read_text()
     report = json.loads((out / "report.json").read_text())
     members = {k: json.loads((out / sub / "report.json").read_text()) for k, sub in report["members"].items()}
     # Each camera's unit is its own conformal threshold; the combination is calibrated on the same frames.
@@ -173,3 +178,5 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     np.testing.assert_allclose(det.score(views), expected, rtol=1e-6)
     with pytest.raises(ValueError, match="needs >= 2 distinct cameras"):
         train_multi_camera(replace(cfg, camera_keys=[wrist, wrist]))
+    with pytest.raises(KeyError, match="'observation.images.front', which is not a camera"):
+        train_multi_camera(replace(cfg, camera_rois={"observation.images.front": [0.5, 0, 1, 1]}))

@@ -60,6 +60,36 @@ def test_mid_level_feature_layer_is_the_pooled_stage_output_and_survives_save_lo
         AnomalyDetector.from_pretrained(tmp_path / "det")
 
 
+def test_region_of_interest_ignores_pixels_outside_it_and_survives_save_load(synth_frames, tmp_path):
+    bank, nominal, occluded = synth_frames  # the occluder covers rows 30-79 of the 128-px frames
+    det = make_detector(bank, roi=(0.25, 0.0, 1.0, 1.0))
+    assert det.score(occluded).min() > det.score(nominal).max()
+    outside = nominal.copy()
+    outside[:, :32] = 0  # the rows above the region
+    np.testing.assert_array_equal(det.score(outside), det.score(nominal))
+    whole = make_detector(bank)
+    assert not np.array_equal(whole.score(outside), whole.score(nominal))
+
+    det.save_pretrained(tmp_path / "det")
+    loaded = AnomalyDetector.from_pretrained(tmp_path / "det")
+    assert loaded.roi == (0.25, 0.0, 1.0, 1.0)
+    np.testing.assert_array_equal(loaded.score(occluded), det.score(occluded))
+    config = json.loads((tmp_path / "det" / "config.json").read_text())
+    del config["roi"]  # an artifact from before the option existed looked at the whole frame
+    (tmp_path / "det" / "config.json").write_text(json.dumps(config))
+    assert AnomalyDetector.from_pretrained(tmp_path / "det").roi is None
+
+
+@pytest.mark.parametrize("roi, message", [
+    ((0.6, 0.0, 0.5, 1.0), "0 <= top < bottom <= 1"),
+    ((0.0, -0.1, 1.0, 1.0), "0 <= left < right <= 1"),
+    ((0.5, 0.0, 1.0), r"\[top, left, bottom, right\]"),
+])
+def test_malformed_regions_of_interest_fail_clearly(synth_frames, roi, message):
+    with pytest.raises(ValueError, match=message):
+        make_detector(synth_frames[0][:4], roi=roi)
+
+
 def test_make_debouncer_uses_the_stored_window(synth_frames):
     det = make_detector(synth_frames[0][:8], debounce_n=2, debounce_m=3)
     debouncer = det.make_debouncer()
