@@ -3,7 +3,9 @@
 It fixes what the authors' ladder got wrong (paper-code.md §2.5): every recovery step is a control
 step that counts against the episode budget, ER2 is a Gaussian offset in a random signed direction,
 targets are clipped to the workspace, stages escalate while the anomaly persists, and ER3 resets are
-capped, after which the layer gives up and holds still. Motions are relative end-effector
+capped, after which the layer gives up and holds still until the alarm has been clear for `settle_s`
+(then it hands back, as after any stage; `resume_after_give_up=False` holds still for the rest of the
+episode instead). Motions are relative end-effector
 translations computed from the observed state and bounded per step, so no simulator internals are
 needed and a real arm is driven the same way.
 
@@ -47,6 +49,10 @@ class RecoveryConfig:
     move_timeout_s: float = 3.0
     # ER3 restarts per episode; when they are spent and the anomaly persists the layer gives up.
     max_resets: int = 2
+    # After giving up, hand back to the policy once the alarm has been clear for settle_s. An anomaly that
+    # outlasts the ladder (a bowl taken away for longer than the recovery takes) is then not the end of
+    # the episode. False: hold still until the episode ends.
+    resume_after_give_up: bool = True
     seed: int = 0
 
 
@@ -103,7 +109,8 @@ class RecoveryLadder:
     def _start(self, stage: Stage, ee_pos: np.ndarray) -> str:
         self.stage = stage
         if stage == Stage.GIVE_UP:
-            self._target, self._move_steps_left, self._hold_steps_left = None, 0, 0
+            self._target, self._move_steps_left = None, 0
+            self._hold_steps_left = self._steps(self.config.settle_s)
             return f"GIVE_UP: anomaly persists after {self.resets_used} ER3 resets; holding still"
         self.attempts[stage] += 1
         if stage == Stage.ER1:
@@ -139,7 +146,7 @@ class RecoveryLadder:
     def step(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
         ee_pos = np.asarray(ee_pos, dtype=np.float64)
         if self.stage == Stage.GIVE_UP:
-            return LadderDecision(Stage.GIVE_UP, np.zeros_like(ee_pos))
+            return self._given_up(ee_pos, alarm)
         if self.stage == Stage.NONE:
             if not alarm:
                 return LadderDecision(Stage.NONE, None)
@@ -160,11 +167,22 @@ class RecoveryLadder:
             self.stage = Stage.NONE
             return LadderDecision(Stage.NONE, None, f"{finished.name} cleared the anomaly: hand back to policy",
                                   reset_policy=True)
-        if finished == Stage.ER3 and self.resets_used >= self.config.max_resets:
-            following = Stage.GIVE_UP
-        elif finished == Stage.ER3 or (finished == Stage.ER2 and self.config.max_resets > 0):
-            following = Stage.ER3
-        else:
-            following = Stage.ER2 if finished == Stage.ER1 else Stage.GIVE_UP
+        if finished == Stage.ER1:
+            following = Stage.ER2
+        else:  # ER2 or ER3; the reset budget is per episode, so it may be spent by an earlier anomaly
+            following = Stage.ER3 if self.resets_used < self.config.max_resets else Stage.GIVE_UP
         event = f"{finished.name} did not clear the anomaly -> " + self._start(following, ee_pos)
         return LadderDecision(self.stage, self._motion(ee_pos), event, reset_policy=reset_policy)
+
+    def _given_up(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
+        """Holds still; hands back once the alarm has been clear for settle_s (if configured to)."""
+        hold = LadderDecision(Stage.GIVE_UP, np.zeros_like(ee_pos))
+        if alarm or not self.config.resume_after_give_up:
+            self._hold_steps_left = self._steps(self.config.settle_s)
+            return hold
+        if self._hold_steps_left > 0:
+            self._hold_steps_left -= 1
+            return hold
+        self.stage = Stage.NONE
+        return LadderDecision(Stage.NONE, None, "the anomaly cleared after giving up: hand back to policy",
+                              reset_policy=True)

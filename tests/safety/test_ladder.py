@@ -48,6 +48,33 @@ def test_escalation_order_and_give_up_when_anomaly_persists(layout, success_mode
     assert np.all(trajectory >= np.array(layout.workspace_low)) and np.all(trajectory <= layout.workspace_high)
 
 
+def test_after_giving_up_it_hands_back_once_the_alarm_stays_clear(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=0.5, settle_s=0.5, max_resets=1)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    decisions, _ = _run(ladder, [True] * 80)
+    assert ladder.stage == Stage.GIVE_UP
+    # A clear spell shorter than settle_s (5 steps) does not hand back; five clear steps in a row do.
+    decisions, trajectory = _run(ladder, [False] * 3 + [True] + [False] * 6)
+    stages = [d.stage for d in decisions]
+    assert stages == [Stage.GIVE_UP] * 9 + [Stage.NONE]
+    assert decisions[-1].reset_policy and decisions[-1].translation is None and "after giving up" in decisions[-1].event
+    assert np.allclose(trajectory, START)  # holding still throughout
+    # The ER3 budget is per episode: a second anomaly goes ER1 -> ER2 -> give up, with no further reset.
+    decisions, _ = _run(ladder, [True] * 60)
+    assert [d.stage for d in decisions if "->" in d.event] == [Stage.ER1, Stage.ER2, Stage.GIVE_UP]
+    assert ladder.attempts[Stage.ER3] == 1 and ladder.resets_used == 1
+
+
+def test_without_resume_giving_up_holds_still_for_the_rest_of_the_episode(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=0.5, max_resets=0, resume_after_give_up=False)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    _run(ladder, [True] * 40)
+    decisions, trajectory = _run(ladder, [False] * 50)
+    assert all(d.stage == Stage.GIVE_UP for d in decisions) and np.allclose(trajectory, START)
+    ladder.reset()  # a new episode starts afresh
+    assert ladder.stage == Stage.NONE and ladder.step(START, False).translation is None
+
+
 def test_hand_back_when_anomaly_clears_after_er1(layout, success_model):
     ladder = RecoveryLadder(RecoveryConfig(er1_hold_s=1.0), layout, success_model)
     alarms = [False] * 3 + [True] * 5 + [False] * 20
