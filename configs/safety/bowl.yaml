@@ -24,6 +24,8 @@ recovery:
   position_tolerance: 0.005
   move_timeout_s: 3.0
   max_resets: 2
+  # After giving up, hand back once the alarm has been clear for settle_s (false: hold still to the end).
+  resume_after_give_up: true
   seed: 0
 state_key: observation.state
 frame_shape: [128, 128, 3]

@@ -38,8 +38,9 @@ from safety_layer.recovery.success_model import SuccessModel
 from safety_layer.rerun_log import EpisodeRecorder
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-STAGES = (Stage.ER1, Stage.ER2, Stage.ER3)
-STAGE_LABELS = {Stage.ER1: "Pausing (ER1)", Stage.ER2: "Perturbation (ER2)", Stage.ER3: "Sampling (ER3)"}
+STAGES = (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)
+STAGE_LABELS = {Stage.ER1: "Pausing (ER1)", Stage.ER2: "Perturbation (ER2)", Stage.ER3: "Sampling (ER3)",
+                Stage.GIVE_UP: "Giving up, holding still until clear"}
 
 
 @dataclass
@@ -163,7 +164,7 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
     if onset is not None:
         detected = [i for i, a in enumerate(alarms) if a and i >= onset]
         delay = detected[0] - onset if detected else None
-    stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in ("ER1", "ER2", "ER3")]
+    stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in {s.name for s in STAGES}]
     return {
         "seed": seed, "success": success, "sum_reward": float(sum(rewards)),
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),

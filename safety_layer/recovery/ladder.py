@@ -87,8 +87,9 @@ class RecoveryLadder:
         self.workspace_low = np.asarray(layout.workspace_low, dtype=np.float64)
         self.workspace_high = np.asarray(layout.workspace_high, dtype=np.float64)
         self.rng = np.random.default_rng(config.seed)
-        self.attempts = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3)}
-        self.cleared = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3)}
+        # Per stage, across episodes; GIVE_UP's attempts are give-ups and its clears hand-backs after one.
+        self.attempts = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)}
+        self.cleared = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)}
         self.reset()
 
     def reset(self) -> None:
@@ -108,11 +109,11 @@ class RecoveryLadder:
 
     def _start(self, stage: Stage, ee_pos: np.ndarray) -> str:
         self.stage = stage
+        self.attempts[stage] += 1
         if stage == Stage.GIVE_UP:
             self._target, self._move_steps_left = None, 0
             self._hold_steps_left = self._steps(self.config.settle_s)
             return f"GIVE_UP: anomaly persists after {self.resets_used} ER3 resets; holding still"
-        self.attempts[stage] += 1
         if stage == Stage.ER1:
             self._target, self._move_steps_left = None, 0
             self._hold_steps_left = self._steps(self.config.er1_hold_s)
@@ -184,5 +185,6 @@ class RecoveryLadder:
             self._hold_steps_left -= 1
             return hold
         self.stage = Stage.NONE
+        self.cleared[Stage.GIVE_UP] += 1
         return LadderDecision(Stage.NONE, None, "the anomaly cleared after giving up: hand back to policy",
                               reset_policy=True)

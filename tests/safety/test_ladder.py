@@ -39,7 +39,7 @@ def test_escalation_order_and_give_up_when_anomaly_persists(layout, success_mode
     order = [d.stage for d in decisions if "->" in d.event]  # one event per stage start
     assert order == [Stage.ER1, Stage.ER2, Stage.ER3, Stage.ER3, Stage.GIVE_UP]
     # ER3 moved twice (two targets), then nothing moves any more
-    assert ladder.attempts == {Stage.ER1: 1, Stage.ER2: 1, Stage.ER3: 2}
+    assert ladder.attempts == {Stage.ER1: 1, Stage.ER2: 1, Stage.ER3: 2, Stage.GIVE_UP: 1}
     assert sum(d.reset_policy for d in decisions) == 2
     give_up = [i for i, d in enumerate(decisions) if d.stage == Stage.GIVE_UP]
     assert np.allclose(trajectory[give_up], trajectory[give_up[0]])
@@ -58,6 +58,7 @@ def test_after_giving_up_it_hands_back_once_the_alarm_stays_clear(layout, succes
     stages = [d.stage for d in decisions]
     assert stages == [Stage.GIVE_UP] * 9 + [Stage.NONE]
     assert decisions[-1].reset_policy and decisions[-1].translation is None and "after giving up" in decisions[-1].event
+    assert ladder.attempts[Stage.GIVE_UP] == 1 and ladder.cleared[Stage.GIVE_UP] == 1
     assert np.allclose(trajectory, START)  # holding still throughout
     # The ER3 budget is per episode: a second anomaly goes ER1 -> ER2 -> give up, with no further reset.
     decisions, _ = _run(ladder, [True] * 60)
