@@ -246,8 +246,9 @@ def markdown_tables(infos: list[dict]) -> str:
         fa = s["false_alarms_nominal_episodes"]
         lines += ["", f"Recovery stages, {condition_name(info)}:", "",
                   "| Strategy | Number of attempts | Anomaly cleared | Strategy successes |", "|---|---|---|---|"]
+        # eval_info files from before give-ups were counted have no GIVE_UP row
         lines += [f"| {STAGE_LABELS[st]} | {s['stage_attempts'][st.name]} | {s['stage_cleared'][st.name]} | "
-                  f"{s['stage_successes'][st.name]} |" for st in STAGES]
+                  f"{s['stage_successes'][st.name]} |" for st in STAGES if st.name in s["stage_attempts"]]
         if fa["n"]:
             lines.append(f"\nFalse alarms on nominal episodes: {fa['k']}/{fa['n']} ({fa['pc']:.1f}%, 95% CI "
                          f"[{fa['ci95_pc'][0]:.1f}, {fa['ci95_pc'][1]:.1f}])")
