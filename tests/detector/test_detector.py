@@ -90,6 +90,18 @@ def test_malformed_regions_of_interest_fail_clearly(synth_frames, roi, message):
         make_detector(synth_frames[0][:4], roi=roi)
 
 
+def test_features_are_the_eager_trunks_bit_for_bit_from_a_trace_built_at_construction(synth_frames):
+    from safety_layer.detector.preprocess import frames_to_tensor
+
+    bank, nominal, _ = synth_frames
+    det = make_detector(bank, roi=(0.25, 0.0, 1.0, 1.0))
+    assert len(det._traced) == 1 and isinstance(next(iter(det._traced.values())), torch.jit.ScriptModule)
+    for frames in (nominal[:1], nominal[:5]):
+        with torch.inference_mode():
+            eager = det.backbone.features(frames_to_tensor(frames, det.image_size, "cpu", det.roi))
+        torch.testing.assert_close(det.features(frames), eager, rtol=0, atol=0)
+
+
 def test_make_debouncer_uses_the_stored_window(synth_frames):
     det = make_detector(synth_frames[0][:8], debounce_n=2, debounce_m=3)
     debouncer = det.make_debouncer()
