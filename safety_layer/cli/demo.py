@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
@@ -40,12 +40,22 @@ class DemoConfig:
     n_anomalous_rollouts: int = 20
     anomalies: str = "paper"
     detector_config: Path = REPO_ROOT / "configs/detector/cpu-small.yaml"
+    # One detector per camera, judged together: the wrist sees covers and blur, the scene camera's table
+    # half sees bowls taken away or turned over. One key trains a single-camera detector.
+    detector_camera_keys: list[str] = field(
+        default_factory=lambda: ["observation.images.wrist", "observation.images.scene"])
     # The conformal threshold needs >= 1/rate - 1 held-out nominal frames: 2 % fits a small demo.
     detector_false_alarm_rate: float = 0.02
     success_model_config: Path = REPO_ROOT / "configs/safety/fit_success_model_bowl.yaml"
     n_eval_episodes: int = 10
     # Fewer policy successes than this in the nominal rollouts: fit the success model on the expert demos.
     min_policy_successes: int = 5
+
+
+def _camera_flag(keys: list[str]) -> str:
+    if not keys:
+        raise ValueError("detector_camera_keys needs at least one camera key")
+    return f"--camera_key={keys[0]}" if len(keys) == 1 else f"--camera_keys=[{','.join(keys)}]"
 
 
 def _script(name: str) -> str:
@@ -132,6 +142,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                                             *_detector_rollouts(data),
                                             "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
                                             f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
+                                            _camera_flag(cfg.detector_camera_keys),
                                             f"--output_dir={out / 'detector'}"], out / "detector"),
         Step("fit the success model", lambda: [_script("safety-fit-success-model"),
                                                f"--config_path={cfg.success_model_config}",
