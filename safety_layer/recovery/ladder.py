@@ -5,9 +5,8 @@ step that counts against the episode budget, ER2 is a Gaussian offset in a rando
 targets are clipped to the workspace, stages escalate while the anomaly persists, and ER3 resets are
 capped, after which the layer gives up and holds still until the alarm has been clear for `settle_s`
 (then it hands back, as after any stage; `resume_after_give_up=False` holds still for the rest of the
-episode instead). Motions are relative end-effector
-translations computed from the observed state and bounded per step, so no simulator internals are
-needed and a real arm is driven the same way.
+episode instead). Motions are relative end-effector translations computed from the observed state and
+bounded per step, so no simulator internals are needed and a real arm is driven the same way.
 
 Each stage runs to completion (ER1's pause, or a move plus `settle_s` of stillness) and is then
 judged on the debounced alarm: clear -> hand control back (the policy is reset, as its queued plan

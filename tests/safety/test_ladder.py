@@ -53,7 +53,7 @@ def test_after_giving_up_it_hands_back_once_the_alarm_stays_clear(layout, succes
     ladder = RecoveryLadder(cfg, layout, success_model)
     decisions, _ = _run(ladder, [True] * 80)
     assert ladder.stage == Stage.GIVE_UP
-    # A clear spell shorter than settle_s (5 steps) does not hand back; five clear steps in a row do.
+    # A clear spell shorter than settle_s (5 steps) does not hand back; after five clear steps it does.
     decisions, trajectory = _run(ladder, [False] * 3 + [True] + [False] * 6)
     stages = [d.stage for d in decisions]
     assert stages == [Stage.GIVE_UP] * 9 + [Stage.NONE]
