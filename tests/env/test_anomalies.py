@@ -81,3 +81,33 @@ def test_custom_injector_by_name(make_bowl_env):
     assert info["anomaly_type"] == "test_inverted_colours"
     clean = make_bowl_env().reset(seed=0)[0]
     np.testing.assert_array_equal(obs["pixels"]["wrist"], 255 - clean["pixels"]["wrist"])
+
+
+@pytest.mark.parametrize("name", sorted(available_injectors()))
+def test_an_episode_cut_short_by_termination_leaves_the_next_one_untouched(make_bowl_env, name):
+    """An episode that ends while its injector is active (the apple dropped mid-anomaly) must not leak
+    into the next: a reused env gives the same frames as a fresh one for the next seed."""
+    spec = [{"type": name, "onset": 0.0, "at_start": 1.0, "duration": 5.0}]
+    reused = make_bowl_env(anomalies=spec)
+    reused.reset(seed=3)
+    for _ in range(3):
+        reused.step(HOLD)
+    assert reused.schedule.active_label(reused.elapsed_s) == name
+    fresh = make_bowl_env(anomalies=spec)
+    for env in (reused, fresh):
+        env.reset(seed=4)
+    for t in range(3):
+        a, b = reused.step(HOLD)[0]["pixels"], fresh.step(HOLD)[0]["pixels"]
+        for cam in ("wrist", "scene"):
+            assert np.array_equal(a[cam], b[cam]), f"{name} from the last episode changed {cam} at step {t}"
+
+
+@pytest.mark.parametrize("name", sorted(n for n, cls in available_injectors().items() if not cls.image_space))
+def test_an_anomaly_present_at_the_start_shows_in_the_first_frame(make_bowl_env, name):
+    cls = available_injectors()[name]
+    nominal, _ = make_bowl_env().reset(seed=21)
+    injected, info = make_bowl_env(anomalies=[{"type": name, "at_start": 1.0}]).reset(seed=21)
+    assert info["anomaly"] and info["anomaly_type"] == name
+    for cam in cls.cameras:
+        assert not np.array_equal(nominal["pixels"][cam], injected["pixels"][cam]), \
+            f"{name} is labelled at step 0 but the first {cam} frame does not show it"

@@ -476,18 +476,24 @@ class AnomalySchedule:
             injectors.append(make_injector(item.pop("type"), **item))
         return cls(injectors)
 
+    def end_episode(self, ctx: SceneContext) -> None:
+        """Ends an injector still active when its episode stopped, on that episode's scene. Call it before
+        the next episode's scene is laid out: ended afterwards, an injector that puts a bowl back would
+        put it where the old episode had it, into the new layout (often onto another bowl)."""
+        if self.current is not None and self._active:
+            self.current.on_end(ctx)
+        self.current, self._active = None, False
+
     def reset(self, rng: np.random.Generator, ctx: SceneContext) -> None:
-        self._restore(ctx)
+        """Draws the new episode's injector on its freshly laid-out scene (after `end_episode`)."""
+        if self._active:
+            raise RuntimeError("AnomalySchedule.reset while the last episode's injector is active: "
+                               "call end_episode(ctx) on that episode's scene first")
         self.current = None
         if self.injectors and rng.random() >= self.nominal_fraction:
             self.current = self.injectors[rng.choice(len(self.injectors), p=self.weights)]
             self.current.sample(rng, ctx)
         self.apply_scene(ctx)
-
-    def _restore(self, ctx: SceneContext) -> None:
-        if self.current is not None and self._active:
-            self.current.on_end(ctx)
-        self._active = False
 
     def apply_scene(self, ctx: SceneContext) -> None:
         """Called before physics at every step: starts, advances or ends the episode's injector."""

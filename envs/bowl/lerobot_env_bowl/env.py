@@ -236,6 +236,8 @@ class BowlEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._ensure_renderer()
+        if self.schedule.current is not None:  # the last episode's scene and layout, still in place
+            self.schedule.end_episode(self._scene_context())
         if self._settled_state is None:
             self._settled_state = self._settle_home()
         m, d = self.model, self.data
@@ -266,6 +268,9 @@ class BowlEnv(gym.Env):
         self._rest_steps = 0
         self._outcome: str | None = None
         self.schedule.reset(rng, self._scene_context())
+        # Mocap bodies an at-start injector just moved render where mj_forward last put them: update
+        # the kinematics, or the first frame shows the scene before the anomaly its label reports.
+        mujoco.mj_forward(m, d)
         obs = self._observation()
         return obs, self._info()
 
