@@ -1,3 +1,4 @@
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -132,3 +133,27 @@ def test_lerobot_factory_builds_bowl_env():
         assert "is_success" in info
     finally:
         vec.close()
+
+
+def test_a_regrasped_apple_does_not_change_the_next_episode(make_bowl_env):
+    """A re-grasp welds the apple at its new relative pose (model data, which mj_setState does not
+    restore); the next episode must still start with the apple where a fresh env holds it."""
+    env = make_bowl_env()
+    env.reset(seed=5)
+    release = np.zeros(7)
+    release[6] = 1.0
+    for _ in range(3):
+        env.step(release)
+    assert not env.holding
+    # Someone hands the dropped apple back, 1 cm off centre, and the gripper closes on it.
+    apple_qpos = env.model.jnt_qposadr[env.model.joint("apple_free").id]
+    env.data.qpos[apple_qpos:apple_qpos + 3] = env.grip_pos + [0.01, 0.0, -0.005]
+    env.data.qvel[:] = 0
+    mujoco.mj_forward(env.model, env.data)
+    env.step(np.zeros(7))
+    assert env.holding, "the gripper did not close on the handed-back apple"
+    reused, _ = env.reset(seed=6)
+    fresh, _ = make_bowl_env().reset(seed=6)
+    np.testing.assert_array_equal(reused["agent_pos"], fresh["agent_pos"])
+    for cam in ("wrist", "scene"):
+        np.testing.assert_array_equal(reused["pixels"][cam], fresh["pixels"][cam])

@@ -137,6 +137,7 @@ class BowlEnv(gym.Env):
         self._renderer: mujoco.Renderer | None = None  # created at first reset: safe in forked workers
         self._video_renderer: mujoco.Renderer | None = None
         self._settled_state: np.ndarray | None = None
+        self._settled_grasp: np.ndarray | None = None  # the grasp weld's eq_data in that state
         self.task_description = ""
         self.target_colour = BOWL_COLOURS[0]
 
@@ -182,6 +183,7 @@ class BowlEnv(gym.Env):
         self._activate_grasp()
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        self._settled_grasp = m.eq_data[self._grasp_eq].copy()
         return state
 
     def _hold_apple_kinematically(self) -> None:
@@ -242,6 +244,9 @@ class BowlEnv(gym.Env):
             self._settled_state = self._settle_home()
         m, d = self.model, self.data
         mujoco.mj_setState(m, d, self._settled_state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        # The grasp weld's relative pose lives in the model, which mj_setState leaves alone: a re-grasp
+        # of a dropped apple would otherwise hold every later episode's apple where that one was caught.
+        m.eq_data[self._grasp_eq] = self._settled_grasp
         mujoco.mj_forward(m, d)
         rng = self.np_random
 
