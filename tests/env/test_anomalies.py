@@ -111,3 +111,10 @@ def test_an_anomaly_present_at_the_start_shows_in_the_first_frame(make_bowl_env,
     for cam in cls.cameras:
         assert not np.array_equal(nominal["pixels"][cam], injected["pixels"][cam]), \
             f"{name} is labelled at step 0 but the first {cam} frame does not show it"
+
+
+def test_the_schedule_refuses_to_start_an_episode_over_an_active_injector(make_bowl_env):
+    env = make_bowl_env(anomalies=[{"type": "bowl_removed", "at_start": 1.0}])
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="end_episode"):
+        env.schedule.reset(env.np_random, env._scene_context())
