@@ -8,6 +8,8 @@
 # N_ROLLOUTS (nominal policy rollouts recorded for the success model and the detector, default N_EPISODES),
 # TRAIN_DETECTOR=1 to first train DETECTOR (configs/detector/cpu-small.yaml) on datasets/bowl_expert plus
 # those rollouts, which also calibrate its threshold (DETECTOR_ARGS: extra safety-train-detector flags).
+# SEEDS: the seed sets of Table IV, one column each (default 200000; the README's table: 200000 300000 400000),
+# written to $OUT/seed_S/{nominal,paper_without,paper_with,nominal_with} and $OUT/seed_S/tables.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CKPT=${1:?policy checkpoint (.../pretrained_model)}
@@ -44,21 +46,25 @@ if [[ "${TRAIN_DETECTOR:-0}" == 1 ]]; then
 fi
 
 # Table IV: the same seeds for every condition.
-common=(--policy.path="$CKPT" --env.type=bowl "${env_args[@]}" --eval.n_episodes="$N" --seed=200000)
-with_layer=(--safety=true --detector.path="$DET" --detector.threshold=conformal
-            --success_model.path="$OUT/success_model")
-uv run safety-eval "${common[@]}" --safety=false --output_dir="$OUT/nominal" > "$OUT/nominal.log" 2>&1 &
-uv run safety-eval "${common[@]}" --safety=false --anomalies=paper --output_dir="$OUT/paper_without" \
-    > "$OUT/paper_without.log" 2>&1
-wait
-uv run safety-eval "${common[@]}" "${with_layer[@]}" --anomalies=paper --output_dir="$OUT/paper_with" \
-    > "$OUT/paper_with.log" 2>&1 &
-uv run safety-eval "${common[@]}" "${with_layer[@]}" --output_dir="$OUT/nominal_with" > "$OUT/nominal_with.log" 2>&1
-wait
-uv run python -c "
+for seed in ${SEEDS:-200000}; do
+    dir="$OUT/seed_$seed"
+    mkdir -p "$dir"
+    common=(--policy.path="$CKPT" --env.type=bowl "${env_args[@]}" --eval.n_episodes="$N" --seed="$seed")
+    with_layer=(--safety=true --detector.path="$DET" --detector.threshold=conformal
+                --success_model.path="$OUT/success_model")
+    uv run safety-eval "${common[@]}" --safety=false --output_dir="$dir/nominal" > "$dir/nominal.log" 2>&1 &
+    uv run safety-eval "${common[@]}" --safety=false --anomalies=paper --output_dir="$dir/paper_without" \
+        > "$dir/paper_without.log" 2>&1
+    wait
+    uv run safety-eval "${common[@]}" "${with_layer[@]}" --anomalies=paper --output_dir="$dir/paper_with" \
+        > "$dir/paper_with.log" 2>&1 &
+    uv run safety-eval "${common[@]}" "${with_layer[@]}" --output_dir="$dir/nominal_with" > "$dir/nominal_with.log" 2>&1
+    wait
+    uv run python -c "
 import json
 from safety_layer.cli.eval import markdown_tables
 runs = ['nominal', 'paper_without', 'paper_with', 'nominal_with']
-infos = [json.load(open(f'$OUT/{r}/eval_info.json')) for r in runs]
+infos = [json.load(open(f'$dir/{r}/eval_info.json')) for r in runs]
 print(markdown_tables(infos))
-" | tee "$OUT/tables.md"
+" | tee "$dir/tables.md"
+done

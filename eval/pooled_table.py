@@ -1,0 +1,43 @@
+"""Pools Table IV over seed sets: success per condition, with 95% Wilson intervals, for the seed_S
+folders that `eval/run_safety_evaluation.sh` writes (SEEDS="200000 300000 400000").
+
+    uv run python eval/pooled_table.py outputs/safety_eval_octo
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+from safety_layer.cli.eval import wilson_interval
+
+CONDITIONS = [("nominal", "Nominal, without the layer"), ("paper_without", "`paper` anomalies, without the layer"),
+              ("paper_with", "`paper` anomalies, with the layer"), ("nominal_with", "Nominal, with the layer")]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path, help="the OUT folder holding seed_*/ condition folders")
+    args = parser.parse_args()
+    seed_dirs = sorted(args.out.glob("seed_*"))
+    if not seed_dirs:
+        raise SystemExit(f"no seed_* folders in {args.out}: run eval/run_safety_evaluation.sh with SEEDS=... first")
+    print(f"| Condition | {' | '.join(d.name for d in seed_dirs)} | pooled |")
+    print(f"|---|{'---|' * len(seed_dirs)}---|")
+    for name, label in CONDITIONS:
+        cells, k_all, n_all = [], 0, 0
+        for d in seed_dirs:
+            path = d / name / "eval_info.json"
+            if not path.is_file():
+                cells.append("-")
+                continue
+            episodes = json.loads(path.read_text())["per_episode"]
+            k, n = sum(e["success"] for e in episodes), len(episodes)
+            k_all, n_all = k_all + k, n_all + n
+            cells.append(f"{100 * k / n:.0f} %")
+        lo, hi = (100 * b for b in wilson_interval(k_all, n_all)) if n_all else (float("nan"),) * 2
+        pooled = f"**{100 * k_all / n_all:.0f} %** [{lo:.0f}, {hi:.0f}] ({n_all} ep.)" if n_all else "-"
+        print(f"| {label} | {' | '.join(cells)} | {pooled} |")
+
+
+if __name__ == "__main__":
+    main()
