@@ -33,12 +33,11 @@ from lerobot.utils.random_utils import set_seed
 from tqdm import trange
 
 from safety_layer.layer import AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
-from safety_layer.recovery.ladder import Stage
+from safety_layer.recovery.ladder import RECOVERY_STAGES, Stage
 from safety_layer.recovery.success_model import SuccessModel
 from safety_layer.rerun_log import EpisodeRecorder
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-STAGES = (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)
 STAGE_LABELS = {Stage.ER1: "Pausing (ER1)", Stage.ER2: "Perturbation (ER2)", Stage.ER3: "Sampling (ER3)",
                 Stage.GIVE_UP: "Giving up, holding still until clear"}
 
@@ -164,7 +163,7 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
     if onset is not None:
         detected = [i for i, a in enumerate(alarms) if a and i >= onset]
         delay = detected[0] - onset if detected else None
-    stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in {s.name for s in STAGES}]
+    stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in {s.name for s in RECOVERY_STAGES}]
     return {
         "seed": seed, "success": success, "sum_reward": float(sum(rewards)),
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
@@ -176,7 +175,7 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "false_alarm_steps": int(sum(a and not g for a, g in zip(alarms, labels, strict=False))),
         "gt_nominal_steps": int(sum(not g for g in labels)),
         "stages_run": stages_run, "last_stage": stages_run[-1] if stages_run else None,
-        "stage_attempts": {s.name: ladder.attempts[s] - attempts0[s] for s in STAGES} if ladder else {},
+        "stage_attempts": {s.name: ladder.attempts[s] - attempts0[s] for s in RECOVERY_STAGES} if ladder else {},
         "gave_up": any(r.stage == Stage.GIVE_UP for r in records),
         "recovery_steps": sum(r.stage != Stage.NONE for r in records),
         "fail_safe_steps": sum(bool(r.fail_safe) for r in records),
@@ -199,11 +198,11 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
     layer_s, policy_s = sum(e["layer_s"] for e in episodes), sum(e["policy_s"] for e in episodes)
     added_s = sum(e["added_s"] for e in episodes)
     return {
-        "stage_attempts": {s.name: ladder.attempts[s] for s in STAGES} if ladder else {},
-        "stage_cleared": {s.name: ladder.cleared[s] for s in STAGES} if ladder else {},
+        "stage_attempts": {s.name: ladder.attempts[s] for s in RECOVERY_STAGES} if ladder else {},
+        "stage_cleared": {s.name: ladder.cleared[s] for s in RECOVERY_STAGES} if ladder else {},
         # Table V's "strategy successes": episodes that succeeded with this stage as the last one run.
         "stage_successes": {s.name: sum(e["success"] and e["last_stage"] == s.name for e in episodes)
-                            for s in STAGES},
+                            for s in RECOVERY_STAGES},
         "false_alarms_nominal_episodes": _rate(sum(e["first_alarm_step"] is not None for e in nominal),
                                                len(nominal)),
         "false_alarm_frames": _rate(sum(e["false_alarm_steps"] for e in episodes),
@@ -248,7 +247,7 @@ def markdown_tables(infos: list[dict]) -> str:
                   "| Strategy | Number of attempts | Anomaly cleared | Strategy successes |", "|---|---|---|---|"]
         # eval_info files from before give-ups were counted have no GIVE_UP row
         lines += [f"| {STAGE_LABELS[st]} | {s['stage_attempts'][st.name]} | {s['stage_cleared'][st.name]} | "
-                  f"{s['stage_successes'][st.name]} |" for st in STAGES if st.name in s["stage_attempts"]]
+                  f"{s['stage_successes'][st.name]} |" for st in RECOVERY_STAGES if st.name in s["stage_attempts"]]
         if fa["n"]:
             lines.append(f"\nFalse alarms on nominal episodes: {fa['k']}/{fa['n']} ({fa['pc']:.1f}%, 95% CI "
                          f"[{fa['ci95_pc'][0]:.1f}, {fa['ci95_pc'][1]:.1f}])")

@@ -63,6 +63,10 @@ class Stage(IntEnum):
     GIVE_UP = 4
 
 
+# The stages that count attempts (everything but NONE), in escalation order.
+RECOVERY_STAGES = (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)
+
+
 @dataclass
 class LadderDecision:
     """What the ladder wants this step. `translation is None` means the policy drives."""
@@ -87,8 +91,8 @@ class RecoveryLadder:
         self.workspace_high = np.asarray(layout.workspace_high, dtype=np.float64)
         self.rng = np.random.default_rng(config.seed)
         # Per stage, across episodes; GIVE_UP's attempts are give-ups and its clears hand-backs after one.
-        self.attempts = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)}
-        self.cleared = {s: 0 for s in (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)}
+        self.attempts = {s: 0 for s in RECOVERY_STAGES}
+        self.cleared = {s: 0 for s in RECOVERY_STAGES}
         self.reset()
 
     def reset(self) -> None:
