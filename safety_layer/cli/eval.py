@@ -163,7 +163,8 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
     if onset is not None:
         detected = [i for i, a in enumerate(alarms) if a and i >= onset]
         delay = detected[0] - onset if detected else None
-    stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in {s.name for s in RECOVERY_STAGES}]
+    stage_names = {s.name for s in RECOVERY_STAGES}
+    stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in stage_names]
     return {
         "seed": seed, "success": success, "sum_reward": float(sum(rewards)),
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
