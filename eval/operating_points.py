@@ -40,8 +40,12 @@ def main() -> None:
     frames = {key: load_frames("local/calibration", args.rollouts_root, key, episodes=episodes, progress=False)
               for key in det.camera_keys}
     episode_index = next(iter(frames.values())).episode_index
-    scores = np.concatenate([combined_score(det.score_views({k: f.frames[i:i + 256] for k, f in frames.items()}))
-                             for i in range(0, len(episode_index), 256)])
+    scores = []
+    for episode in np.unique(episode_index):  # one at a time, in order: a temporal member keeps history
+        det.reset()
+        in_episode = episode_index == episode
+        scores.append(combined_score(det.score_views({k: f.frames[in_episode] for k, f in frames.items()})))
+    scores = np.concatenate(scores)
     points = []
     for rate in args.rates:
         threshold = conformal_threshold(scores, rate).value

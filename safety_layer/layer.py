@@ -33,11 +33,19 @@ class AnomalyScorer(Protocol):
     threshold: float
 
     def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """{camera key: uint8 (B, H, W, 3)} -> {camera key: float (B,) scores}; the frames are anomalous
-        iff the largest camera score >= threshold."""
+        """{camera key: uint8 (B, H, W, 3)} -> {member name: float (B,) scores}, one per member (a camera,
+        or a temporal member on one); the frames are anomalous iff the largest score >= threshold."""
         ...
 
     def make_debouncer(self) -> NofMDebounce: ...
+
+    def reset(self) -> None:
+        """A new episode starts (a temporal detector forgets the last one's frames)."""
+        ...
+
+    def observe(self, views: dict[str, np.ndarray]) -> None:
+        """Frames the layer does not score (detection stride); a temporal detector still needs them."""
+        ...
 
 
 @dataclass
@@ -78,7 +86,7 @@ class StepRecord:
     sim_time: float
     score: float = math.nan  # the largest camera score
     threshold: float = math.nan
-    camera_scores: dict[str, float] = field(default_factory=dict)  # each camera's, when there are several
+    camera_scores: dict[str, float] = field(default_factory=dict)  # each member's, when there are several
     anomaly: bool = False
     stage: int = 0
     stage_name: str = "NONE"
@@ -126,6 +134,7 @@ class SafetyMonitor:
         if self.ladder is not None:
             self.ladder.reset()
             self.debouncer.reset()
+            self.detector.reset()
         self.records = []
         self._pending = None
 
@@ -155,7 +164,7 @@ class SafetyMonitor:
         if scored:
             record.score, problem = self._score(observation, record)
         elif problem is None:
-            problem = self._views(observation)[1]
+            problem = self._observe_unscored(observation)
         if problem is not None:
             record.fail_safe, record.stage = problem, int(self.ladder.stage)
             record.stage_name = self.ladder.stage.name
@@ -177,6 +186,17 @@ class SafetyMonitor:
         stride = self.config.detection_stride
         return (stride > 1 and step % stride != 0 and self.ladder.stage == Stage.NONE
                 and not self.debouncer.has_hits)
+
+    def _observe_unscored(self, observation: dict) -> str | None:
+        """A skipped frame is still checked and handed to the detector's history; the problem, if any."""
+        views, problem = self._views(observation)
+        if problem is not None:
+            return problem
+        try:
+            self.detector.observe(views)
+        except Exception as error:  # a detector that cannot keep its history cannot judge the next frame
+            return f"detector raised {type(error).__name__}: {error}"
+        return None
 
     def _check_batch(self, observation: dict) -> None:
         state = observation.get(self.config.state_key)
@@ -246,8 +266,8 @@ class SafetyMonitor:
         except Exception as error:  # any detector failure must stop the arm, not crash or pass through
             return math.nan, f"detector raised {type(error).__name__}: {error}"
         latency = time.perf_counter() - start
-        if not isinstance(by_camera, dict) or set(by_camera) != set(views):
-            return math.nan, f"detector returned {by_camera!r}, not one score per camera of {sorted(views)}"
+        if not isinstance(by_camera, dict) or not by_camera:
+            return math.nan, f"detector returned {by_camera!r}, not a dict of scores for the views {sorted(views)}"
         camera_scores = {}
         for key, scores in by_camera.items():
             scores = np.asarray(scores, dtype=np.float64).reshape(-1)

@@ -4,6 +4,7 @@
         --val.repo_id=local/bowl_val --val.root=datasets/bowl_val --output_dir=outputs/detector \
         [--config_path=configs/detector/cpu-small.yaml] \
         [--camera_keys='[observation.images.wrist,observation.images.scene]']   # one detector per camera
+        [--motion.camera_key=observation.images.scene]    # + a temporal member on the fixed camera
 """
 
 import dataclasses
@@ -18,6 +19,9 @@ from safety_layer.detector.train import TrainDetectorConfig, train_detector, tra
 def run(cfg: TrainDetectorConfig) -> Path:
     out = Path(cfg.output_dir)
     config = dataclasses.asdict(cfg)
+    if cfg.motion.camera_key is not None and not cfg.camera_keys:
+        raise ValueError("a temporal member (--motion.camera_key) is judged beside frame detectors: give "
+                         "--camera_keys='[...]' with that camera among them")
     if cfg.camera_keys:
         det, report, member_reports = train_multi_camera(cfg)
     else:
@@ -25,7 +29,7 @@ def run(cfg: TrainDetectorConfig) -> Path:
     det.extra["train_config"] = config
     det.save_pretrained(out)
     for key, member_report in member_reports.items():
-        member_config = {**config, "camera_key": key, "camera_keys": None}
+        member_config = {**config, "camera_key": member_report["camera_key"], "camera_keys": None}
         write_report(member_report, out / report["members"][key], member_config)
     write_report(report, out, config)
     return out

@@ -52,6 +52,11 @@ class _FeaturePass(torch.nn.Module):
 class AnomalyDetector:
     """Scores uint8 camera frames by their distance to nominal features; anomalous iff score >= threshold."""
 
+    # What a frame's features describe; saved with the artifact, so a loader cannot mix the kinds up.
+    kind = "frame"
+    # Constructor arguments of this kind beyond the common ones, saved in the config by name.
+    kind_params: tuple[str, ...] = ()
+
     def __init__(
         self, backbone: ResNetTrunk, bank: MemoryBank, *, arch: str, camera_key: str, frame_hw: tuple[int, int],
         image_size: int, threshold: float = float("inf"), threshold_info: dict | None = None,
@@ -77,8 +82,7 @@ class AnomalyDetector:
         self.extra = extra or {}
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}
         # Trace now, so that the first frame at run time is not the one that pays for it.
-        self._feature_pass(frames_to_tensor(np.zeros((1, *self.frame_hw, 3), np.uint8), image_size, self.device,
-                                            self.roi))
+        self._feature_pass(self._to_tensor(np.zeros((1, *self.frame_hw, 3), np.uint8)))
 
     @property
     def feature_dim(self) -> int:
@@ -96,16 +100,15 @@ class AnomalyDetector:
         with torch.no_grad():
             return self._traced[key](x)
 
+    def _to_tensor(self, frames: np.ndarray) -> torch.Tensor:
+        return frames_to_tensor(frames, self.image_size, self.device, self.roi)
+
     @torch.inference_mode()
     def features(self, frames: np.ndarray) -> torch.Tensor:
         """Raw (un-normalised) backbone features of uint8 (B, H, W, 3) frames: (B, feature_dim), on CPU."""
         frames = validate_frames(frames, self.frame_hw)
-        out = [
-            self._feature_pass(
-                frames_to_tensor(frames[i : i + self.batch_size], self.image_size, self.device, self.roi)
-            ).cpu()
-            for i in range(0, len(frames), self.batch_size)
-        ]
+        out = [self._feature_pass(self._to_tensor(frames[i : i + self.batch_size])).cpu()
+               for i in range(0, len(frames), self.batch_size)]
         return torch.cat(out)
 
     def score(self, frames: np.ndarray) -> np.ndarray:
@@ -136,9 +139,17 @@ class AnomalyDetector:
         """A fresh N-of-M debouncer with the window this detector was calibrated with."""
         return NofMDebounce(self.debounce_n, self.debounce_m)
 
+    def reset(self) -> None:
+        """Starts a new episode. A frame detector keeps no state; a temporal one forgets its history."""
+
+    def observe(self, views: dict[str, np.ndarray]) -> None:
+        """Takes in frames that are not scored (the safety layer's skipped frames); a no-op here."""
+
     def config_dict(self) -> dict:
         return {
             "format_version": FORMAT_VERSION,
+            "kind": self.kind,
+            **{name: getattr(self, name) for name in self.kind_params},
             "arch": self.arch,
             "feature_layer": self.backbone.feature_layer,
             "camera_key": self.camera_key,
@@ -176,6 +187,10 @@ class AnomalyDetector:
                                  "safety_layer.detector.load_detector(path) or MultiCameraDetector.from_pretrained")
             raise FileNotFoundError(f"{directory} is not a detector directory (no {CONFIG_FILE})")
         cfg = json.loads(config_path.read_text())
+        kind = cfg.get("kind", "frame")  # artifacts from before temporal detectors hold frame detectors
+        if kind != cls.kind:
+            raise ValueError(f"{directory} holds a {kind!r} detector, not a {cls.kind!r} one: load it with "
+                             "safety_layer.detector.load_detector(path)")
         if camera_key is not None and camera_key != cfg["camera_key"]:
             raise ValueError(f"detector {directory} was trained on camera {cfg['camera_key']!r}, not {camera_key!r}")
         if frame_hw is not None and tuple(frame_hw) != tuple(cfg["frame_hw"]):
@@ -200,11 +215,12 @@ class AnomalyDetector:
             k=bank_params["k"], ivf_nlist=bank_params["ivf_nlist"], ivf_nprobe=bank_params["ivf_nprobe"],
             hnsw_m=bank_params["hnsw_m"],
         )
-        known = {"format_version", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi", "feature_dim",
-                 "threshold", "threshold_info", "debounce", "bank"}
+        kind_params = {k: cfg[k] for k in cls.kind_params}
+        known = {"format_version", "kind", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi",
+                 "feature_dim", "threshold", "threshold_info", "debounce", "bank", *kind_params}
         return cls(
             backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
             image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
             debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device, roi=cfg.get("roi"),
-            extra={k: v for k, v in cfg.items() if k not in known},
+            extra={k: v for k, v in cfg.items() if k not in known}, **kind_params,
         )

@@ -2,10 +2,13 @@
 
 A wrist camera sees what the gripper is about to touch (an occluded lens, blur, a lid on the bowl),
 a fixed scene camera sees the table (a bowl taken away, flipped or moved while the wrist looks
-elsewhere). Each camera keeps its own backbone, bank and statistics; its score is divided by its own
-per-frame nominal quantile (its `conformal` threshold), so every camera speaks in the same units,
-and the frames are anomalous iff the largest of those ratios reaches the combined threshold, which is
+elsewhere), and a temporal member on the fixed camera sees a bowl that is being shaken or pushed.
+Each member keeps its own backbone, bank and statistics; its score is divided by its own per-frame
+nominal quantile (its `conformal` threshold), so every member speaks in the same units, and the
+frames are anomalous iff the largest of those ratios reaches the combined threshold, which is
 calibrated on the combined scores of the same held-out nominal episodes.
+
+Members are named: a frame detector by its camera key, a temporal one by `motion_member_name(camera)`.
 """
 
 import json
@@ -16,31 +19,44 @@ import torch
 
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.detector import CONFIG_FILE, MULTI_CAMERA_FILE, AnomalyDetector, operating_point
+from safety_layer.detector.motion import MotionDetector
 
 FORMAT_VERSION = 1
+DETECTOR_KINDS = {cls.kind: cls for cls in (AnomalyDetector, MotionDetector)}
 
 
-def combined_score(camera_scores: dict[str, np.ndarray]) -> np.ndarray:
-    """The score the threshold applies to: the largest camera's, per frame."""
-    return np.max(np.stack([np.asarray(s, dtype=np.float64) for s in camera_scores.values()]), axis=0)
+def combined_score(member_scores: dict[str, np.ndarray]) -> np.ndarray:
+    """The score the threshold applies to: the largest member's, per frame."""
+    return np.max(np.stack([np.asarray(s, dtype=np.float64) for s in member_scores.values()]), axis=0)
 
 
-def member_dirname(camera_key: str) -> str:
-    return camera_key.rsplit(".", 1)[-1]
+def motion_member_name(camera_key: str) -> str:
+    return f"{camera_key}_motion"
+
+
+def member_dirname(name: str) -> str:
+    return name.rsplit(".", 1)[-1]
+
+
+def member_name(det: AnomalyDetector) -> str:
+    """The name a member goes by: its camera key, or for a temporal member `motion_member_name` of it."""
+    kind = getattr(det, "kind", AnomalyDetector.kind)  # any scorer with a camera_key can be a frame member
+    return motion_member_name(det.camera_key) if kind == MotionDetector.kind else det.camera_key
 
 
 class MultiCameraDetector:
-    """Per-camera `AnomalyDetector`s; anomalous iff max_c score_c / normalizer_c >= threshold."""
+    """Named `AnomalyDetector`s (per camera, and temporal); anomalous iff max score_i / normalizer_i >= threshold."""
 
     def __init__(self, members: dict[str, AnomalyDetector], normalizers: dict[str, float], threshold: float = 1.0,
                  threshold_info: dict | None = None, debounce_n: int = 2, debounce_m: int = 3, extra: dict | None = None):
         if len(members) < 2:
-            raise ValueError(f"a multi-camera detector needs >= 2 cameras, got {sorted(members)}")
-        for key, det in members.items():
-            if det.camera_key != key:
-                raise ValueError(f"the detector given for camera {key!r} was trained on {det.camera_key!r}")
+            raise ValueError(f"a multi-camera detector needs >= 2 members, got {sorted(members)}")
+        for name, det in members.items():
+            if member_name(det) != name:
+                raise ValueError(f"member {name!r} is a {getattr(det, 'kind', 'frame')} detector of camera "
+                                 f"{det.camera_key!r}, so its name must be {member_name(det)!r}")
         if set(normalizers) != set(members):
-            raise ValueError(f"normalizers for {sorted(normalizers)} but cameras {sorted(members)}")
+            raise ValueError(f"normalizers for {sorted(normalizers)} but members {sorted(members)}")
         bad = {k: v for k, v in normalizers.items() if not (np.isfinite(v) and v > 0)}
         if bad:
             raise ValueError(f"camera score normalizers must be finite and > 0, got {bad}")
@@ -52,17 +68,28 @@ class MultiCameraDetector:
 
     @property
     def camera_keys(self) -> tuple[str, ...]:
-        return tuple(self.members)
+        return tuple(dict.fromkeys(det.camera_key for det in self.members.values()))
 
     def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """{camera key: score / normalizer} for a dict of each camera's uint8 (B, H, W, 3) frames."""
-        missing = [k for k in self.members if k not in views]
+        """{member name: score / normalizer} for a dict of each camera's uint8 (B, H, W, 3) frames."""
+        missing = [k for k in self.camera_keys if k not in views]
         if missing:
             raise KeyError(f"no frames of camera(s) {missing} (got {sorted(views)})")
-        return {k: det.score(views[k]) / np.float32(self.normalizers[k]) for k, det in self.members.items()}
+        return {name: det.score(views[det.camera_key]) / np.float32(self.normalizers[name])
+                for name, det in self.members.items()}
+
+    def reset(self) -> None:
+        """Starts a new episode: temporal members forget their history."""
+        for det in self.members.values():
+            det.reset()
+
+    def observe(self, views: dict[str, np.ndarray]) -> None:
+        """Frames that are not scored still reach the temporal members, so their history has no gaps."""
+        for det in self.members.values():
+            det.observe(views)
 
     def score(self, views: dict[str, np.ndarray]) -> np.ndarray:
-        """Combined scores (B,): the largest camera's normalised score."""
+        """Combined scores (B,): the largest member's normalised score."""
         return combined_score(self.score_views(views)).astype(np.float32)
 
     def is_anomalous(self, views: dict[str, np.ndarray]) -> np.ndarray:
@@ -96,17 +123,28 @@ class MultiCameraDetector:
             raise FileNotFoundError(f"{directory} is not a multi-camera detector directory (no {MULTI_CAMERA_FILE})")
         cfg = json.loads(path.read_text())
         members = {}
-        for key, subdir in cfg["members"].items():
+        for name, subdir in cfg["members"].items():
             if not (directory / subdir / CONFIG_FILE).is_file():
-                raise FileNotFoundError(f"{path} lists camera {key!r} in {directory / subdir}, which holds no detector")
-            members[key] = AnomalyDetector.from_pretrained(directory / subdir, camera_key=key, device=device)
+                raise FileNotFoundError(f"{path} lists member {name!r} in {directory / subdir}, which holds no detector")
+            members[name] = _load_member(directory / subdir, device)
         known = {"format_version", "members", "normalizers", "threshold", "threshold_info", "debounce"}
         return cls(members, cfg["normalizers"], cfg["threshold"], cfg["threshold_info"], cfg["debounce"]["n"],
                    cfg["debounce"]["m"], extra={k: v for k, v in cfg.items() if k not in known})
 
 
+def _load_member(directory: Path, device) -> AnomalyDetector:
+    """The detector of whichever kind `directory`'s config names."""
+    config = directory / CONFIG_FILE
+    if not config.is_file():
+        return AnomalyDetector.from_pretrained(directory, device=device)  # raises its clear error
+    kind = json.loads(config.read_text()).get("kind", AnomalyDetector.kind)
+    if kind not in DETECTOR_KINDS:
+        raise ValueError(f"{config} holds a {kind!r} detector; known kinds: {sorted(DETECTOR_KINDS)}")
+    return DETECTOR_KINDS[kind].from_pretrained(directory, device=device)
+
+
 def load_detector(directory: str | Path, *, device: str | torch.device = "cpu"):
-    """An `AnomalyDetector` or a `MultiCameraDetector`, whichever `directory` holds."""
+    """An `AnomalyDetector` (of any kind) or a `MultiCameraDetector`, whichever `directory` holds."""
     if (Path(directory) / MULTI_CAMERA_FILE).is_file():
         return MultiCameraDetector.from_pretrained(directory, device=device)
-    return AnomalyDetector.from_pretrained(directory, device=device)
+    return _load_member(Path(directory), device)

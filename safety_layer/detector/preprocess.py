@@ -60,15 +60,19 @@ def crop_roi(frames: np.ndarray, roi: tuple[float, float, float, float] | None) 
 
 
 def frames_to_tensor(frames_uint8: np.ndarray, image_size: int, device: torch.device | str = "cpu",
-                     roi: tuple[float, float, float, float] | None = None) -> torch.Tensor:
+                     roi: tuple[float, float, float, float] | None = None, imagenet_normalize: bool = True,
+                     ) -> torch.Tensor:
     """uint8 (B, H, W, 3) -> ImageNet-normalised float (B, 3, image_size, image_size), or with a region of
-    interest its crop at the same scale (the whole frame would be image_size square)."""
+    interest its crop at the same scale (the whole frame would be image_size square). Without
+    `imagenet_normalize` the values stay in [0, 1] (difference images, which are not photographs)."""
     h, w = frames_uint8.shape[1:3]
     frames_uint8 = np.ascontiguousarray(crop_roi(frames_uint8, roi))
     size = (max(1, round(image_size * frames_uint8.shape[1] / h)), max(1, round(image_size * frames_uint8.shape[2] / w)))
     x = torch.from_numpy(frames_uint8).to(device).permute(0, 3, 1, 2).float().div_(255.0)
     if x.shape[-2:] != size:
         x = F.interpolate(x, size=size, mode="bilinear", antialias=True, align_corners=False)
+    if not imagenet_normalize:
+        return x
     mean = torch.tensor(IMAGENET_MEAN, device=x.device).view(1, 3, 1, 1)
     std = torch.tensor(IMAGENET_STD, device=x.device).view(1, 3, 1, 1)
     return (x - mean) / std

@@ -67,7 +67,7 @@ def _table(rows: dict, columns: list[str]) -> list[str]:
 def write_report(report: dict, out: Path, config: dict) -> None:
     out = Path(out)
     plots = _plots(report, out)
-    in_memory = ("scores", "val_test", "without_finetuning_scores", "frame_sets")
+    in_memory = ("scores", "val_test", "without_finetuning_scores", "frame_sets", "without_finetuning_backbone")
     serialisable = {k: v for k, v in report.items() if k not in in_memory}
     serialisable["score_summary"] = {
         k: {"n": len(v), "mean": float(np.mean(v)), "p50": float(np.median(v)), "p99": float(np.quantile(v, 0.99))}

@@ -21,7 +21,8 @@ from safety_layer.detector.data import FrameSet, load_frames
 from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.dino import DinoConfig, train_dino
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
-from safety_layer.detector.multi import MultiCameraDetector, combined_score, member_dirname
+from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.multi import MultiCameraDetector, combined_score, member_dirname, motion_member_name
 from safety_layer.detector.preprocess import crop_roi, validate_roi
 from safety_layer.detector.threshold import (
     ThresholdResult,
@@ -83,6 +84,15 @@ class ThresholdConfig:
 
 
 @dataclass
+class MotionConfig:
+    # Adds a temporal member on this camera (one of `camera_keys`, a fixed one): the change over `lag`
+    # frames, judged against the nominal episodes' changes, with that camera's fine-tuned backbone and
+    # region of interest. None: no temporal member.
+    camera_key: str | None = None
+    lag: int = 3
+
+
+@dataclass
 class TrainDetectorConfig:
     dataset: DatasetSpec = field(default_factory=DatasetSpec)
     val: DatasetSpec = field(default_factory=DatasetSpec)
@@ -108,6 +118,7 @@ class TrainDetectorConfig:
     dino: DinoConfig = field(default_factory=DinoConfig)
     bank: BankConfig = field(default_factory=BankConfig)
     threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
     # Also evaluate the same backbone without DINO fine-tuning, to measure what fine-tuning buys.
     compare_without_finetuning: bool = True
     device: str = "auto"
@@ -181,17 +192,20 @@ def build_detector(backbone, cfg: TrainDetectorConfig, bank_frames: FrameSet, fr
     raw = extract(probe, bank_frames.frames, cfg.progress, "bank features")
     t_features = time.perf_counter() - t0
     t0 = time.perf_counter()
+    probe.bank = make_bank(raw, cfg)
+    return probe, {"bank_features_s": t_features, "bank_build_s": time.perf_counter() - t0,
+                   "bank_frames": int(len(raw)), "bank_size": len(probe.bank)}
+
+
+def make_bank(raw: torch.Tensor, cfg: TrainDetectorConfig) -> MemoryBank:
+    """The memory bank of raw features, coreset-reduced when `cfg.bank.coreset_size` caps it."""
     bank_kwargs = dict(index_type=cfg.bank.index, k=cfg.bank.k, ivf_nlist=cfg.bank.ivf_nlist,
                        ivf_nprobe=cfg.bank.ivf_nprobe, hnsw_m=cfg.bank.hnsw_m)
     if cfg.bank.coreset_size is not None and cfg.bank.coreset_size < len(raw):
         full = MemoryBank.from_raw_features(raw)
         keep = k_center_greedy(full.features, cfg.bank.coreset_size, seed=cfg.seed)
-        bank = MemoryBank(full.features[keep], full.mean, full.std, **bank_kwargs)
-    else:
-        bank = MemoryBank.from_raw_features(raw, **bank_kwargs)
-    probe.bank = bank
-    return probe, {"bank_features_s": t_features, "bank_build_s": time.perf_counter() - t0,
-                   "bank_frames": int(len(raw)), "bank_size": len(bank)}
+        return MemoryBank(full.features[keep], full.mean, full.std, **bank_kwargs)
+    return MemoryBank.from_raw_features(raw, **bank_kwargs)
 
 
 def extract(det: AnomalyDetector, frames: np.ndarray, progress: bool, desc: str) -> torch.Tensor:
@@ -363,6 +377,7 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
         baseline, _ = build_detector(copy.deepcopy(backbone), cfg, bank_frames, frame_hw, device)
         without = evaluate(baseline, cfg, calibration, val_fit, val_test)
         report["without_finetuning"], report["without_finetuning_scores"] = without["metrics"], without["scores"]
+        report["without_finetuning_backbone"] = baseline.backbone
     if cfg.dino.enabled:
         report["dino"] = train_dino(backbone, FEATURE_DIMS[cfg.backbone.arch], crop_roi(train.frames, roi),
                                     cfg.backbone.image_size, cfg.dino, device, cfg.seed, cfg.progress)
@@ -377,9 +392,49 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     report.update(metrics=evaluation["metrics"], scores=evaluation["scores"], timings=timings,
                   val_test=val_test, camera_key=cfg.camera_key, frame_hw=list(frame_hw),
                   roi=None if roi is None else list(roi),
-                  frame_sets={"calibration": calibration, "val_fit": val_fit, "val_test": val_test})
+                  frame_sets={"bank": train, "calibration": calibration, "val_fit": val_fit, "val_test": val_test})
     det.extra = {"metrics": evaluation["metrics"], "timings": timings,
                  "training": {"dino": report.get("dino"), "backbone": vars(cfg.backbone), "seed": cfg.seed}}
+    return det, report
+
+
+def _differences(frames: FrameSet | None, lag: int) -> np.ndarray | None:
+    if frames is None or len(frames) == 0:
+        return None
+    return lagged_differences(frames.frames, frames.episode_index, frame_index=frames.frame_index, lag=lag)
+
+
+def train_motion_member(cfg: TrainDetectorConfig, camera: AnomalyDetector, camera_report: dict) -> tuple:
+    """A temporal member on a trained camera member's backbone, region of interest and episode splits:
+    its bank holds the lagged differences of the bank episodes; it is calibrated and evaluated on the
+    same held-out episodes. Returns (MotionDetector, its report, laid out like a camera's)."""
+    t_start = time.perf_counter()
+    sets, lag = camera_report["frame_sets"], cfg.motion.lag
+    differences = {split: _differences(frames, lag) for split, frames in sets.items()}
+
+    def build_and_evaluate(backbone) -> tuple[MotionDetector, dict]:
+        det = MotionDetector(
+            copy.deepcopy(backbone), MemoryBank.from_raw_features(torch.zeros(2, camera.feature_dim)), lag=lag,
+            arch=camera.arch, camera_key=camera.camera_key, frame_hw=camera.frame_hw, image_size=camera.image_size,
+            debounce_n=cfg.threshold.debounce_n, debounce_m=cfg.threshold.debounce_m, batch_size=cfg.batch_size,
+            device=camera.device, roi=camera.roi)
+        det.bank = make_bank(extract(det, differences["bank"], cfg.progress, "motion bank features"), cfg)
+        scores = {split: None if differences[split] is None else
+                  det.bank.score(extract(det, differences[split], cfg.progress, f"motion {split}")).numpy()
+                  .astype(np.float32) for split in ("calibration", "val_fit", "val_test")}
+        return det, evaluate_scores(det, scores, cfg.threshold, sets["calibration"], sets["val_fit"],
+                                    sets["val_test"])
+
+    det, evaluation = build_and_evaluate(camera.backbone)
+    report = {key: camera_report[key] for key in ("splits", "test_source", "val_test", "camera_key", "frame_hw",
+                                                  "roi", "frame_sets")}
+    report.update(metrics=evaluation["metrics"], scores=evaluation["scores"], motion={"lag": lag},
+                  score_unit=f"kNN distance of the {lag}-frame difference image's features")
+    if "without_finetuning_backbone" in camera_report:
+        _, without = build_and_evaluate(camera_report["without_finetuning_backbone"])
+        report["without_finetuning"], report["without_finetuning_scores"] = without["metrics"], without["scores"]
+    report["timings"] = {"total_train_s": time.perf_counter() - t_start, "bank_size": len(det.bank)}
+    det.extra = {"metrics": evaluation["metrics"], "timings": report["timings"]}
     return det, report
 
 
@@ -420,22 +475,31 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
     keys = list(dict.fromkeys(cfg.camera_keys or []))
     if len(keys) < 2:
         raise ValueError(f"camera_keys needs >= 2 distinct cameras for a multi-camera detector, got {keys}")
+    motion_key = cfg.motion.camera_key
+    if motion_key is not None and motion_key not in keys:
+        raise ValueError(f"motion.camera_key {motion_key!r} must be one of camera_keys {keys}: the temporal member "
+                         "uses that camera's backbone")
     members, reports = {}, {}
     for key in keys:
         log.info("training the detector of camera %s", key)
         members[key], reports[key] = train_detector(replace(cfg, camera_key=key, camera_keys=None))
     _check_aligned(reports)
+    if motion_key is not None:
+        log.info("training the temporal member of camera %s", motion_key)
+        name = motion_member_name(motion_key)
+        members[name], reports[name] = train_motion_member(cfg, members[motion_key], reports[motion_key])
     first = reports[keys[0]]
     sets = first["frame_sets"]
-    normalizers = {k: _normalizer(reports[k]["metrics"], members[k].threshold) for k in keys}
+    names = list(members)
+    normalizers = {k: _normalizer(reports[k]["metrics"], members[k].threshold) for k in names}
     n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
     det = MultiCameraDetector(members, normalizers, debounce_n=n, debounce_m=m)
     scores = _combine_scores(reports, "scores", normalizers)
     evaluation = evaluate_scores(det, scores, cfg.threshold, sets["calibration"], sets["val_fit"], sets["val_test"])
     report = {"splits": first["splits"], "test_source": first["test_source"], "val_test": sets["val_test"],
-              "camera_key": " + ".join(keys), "frame_hw": first["frame_hw"], "members": {
-                  k: member_dirname(k) for k in keys}, "normalizers": normalizers,
-              "score_unit": "combined score (max over cameras of score / camera normalizer)",
+              "camera_key": " + ".join(names), "frame_hw": first["frame_hw"], "members": {
+                  k: member_dirname(k) for k in names}, "normalizers": normalizers,
+              "score_unit": "combined score (max over members of score / member normalizer)",
               "metrics": evaluation["metrics"], "scores": scores}
     if all("without_finetuning" in r for r in reports.values()):
         baseline_norm = {k: _normalizer(r["without_finetuning"], r["without_finetuning"]["threshold"]["value"])
@@ -446,7 +510,7 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
             sets["calibration"], sets["val_fit"], sets["val_test"])["metrics"]
     views = {k: reports[k]["val_test"].frames[:1] if reports[k]["val_test"] is not None else
              reports[k]["frame_sets"]["calibration"].frames[:1] for k in keys}
-    timings = {f"{member_dirname(k)}_train_s": reports[k]["timings"]["total_train_s"] for k in keys}
+    timings = {f"{member_dirname(k)}_train_s": reports[k]["timings"]["total_train_s"] for k in names}
     timings["total_train_s"] = sum(timings.values())
     timings["single_frame_fps"] = single_view_set_fps(det, views)
     report["timings"] = timings

@@ -4,11 +4,13 @@ from dataclasses import replace
 import draccus
 import numpy as np
 import pytest
+import torch
 from synth_data import features
 
 from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.cli.train_detector import run
 from safety_layer.detector.data import load_frames, lossy_video_note
+from safety_layer.detector.motion import MotionDetector
 from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
 
 CAM = "observation.images.wrist"
@@ -152,14 +154,22 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     cfg = draccus.parse(TrainDetectorConfig, args=[
         f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
         f"--camera_keys=[{wrist},{scene}]", f"--camera_rois={{{scene}: [0.5, 0, 1, 1]}}",
+        f"--motion.camera_key={wrist}", "--motion.lag=2",
         "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
         "--threshold.false_alarm_rate=0.25", "--progress=false",
     ])
     out = run(cfg)
     det = load_detector(out)
+    wrist_motion = f"{wrist}_motion"
     assert isinstance(det, MultiCameraDetector) and det.camera_keys == (wrist, scene)
-    for sub in ("wrist", "scene"):
+    assert list(det.members) == [wrist, scene, wrist_motion]
+    # The temporal member judges the wrist camera's changes with that camera's fine-tuned backbone.
+    motion = det.members[wrist_motion]
+    assert isinstance(motion, MotionDetector) and motion.lag == 2 and motion.roi is None
+    for name, tensor in motion.backbone.state_dict().items():
+        torch.testing.assert_close(tensor, det.members[wrist].backbone.state_dict()[name])
+    for sub in ("wrist", "scene", "wrist_motion"):
         assert (out / sub / "report.md").is_file() and (out / sub / "config.json").is_file()
     # The scene camera judges its region of interest only, the wrist camera its whole frame.
     assert det.members[scene].roi == (0.5, 0.0, 1.0, 1.0) and det.members[wrist].roi is None
@@ -174,8 +184,14 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     assert report["metrics"]["test_frames"]["n_frames"] == members[wrist]["metrics"]["test_frames"]["n_frames"]
     assert "without_finetuning" in report and "fine-tuned" in (out / "report.md").read_text()
     views = {k: load_frames("local/val", val, k, progress=False).frames[:6] for k in det.camera_keys}
-    expected = np.maximum(*(det.members[k].score(views[k]) / det.normalizers[k] for k in det.camera_keys))
-    np.testing.assert_allclose(det.score(views), expected, rtol=1e-6)
+    det.reset()
+    combined = det.score(views)
+    motion.reset()
+    expected = np.max([det.members[k].score(views[k]) / det.normalizers[k] for k in (wrist, scene)]
+                      + [motion.score(views[wrist]) / det.normalizers[wrist_motion]], axis=0)
+    np.testing.assert_allclose(combined, expected, rtol=1e-6)
+    with pytest.raises(ValueError, match="must be one of camera_keys"):
+        train_multi_camera(replace(cfg, motion=replace(cfg.motion, camera_key="observation.images.front")))
     with pytest.raises(ValueError, match="needs >= 2 distinct cameras"):
         train_multi_camera(replace(cfg, camera_keys=[wrist, wrist]))
     with pytest.raises(KeyError, match="'observation.images.front', which is not a camera"):

@@ -64,9 +64,9 @@ def test_bad_combinations_fail_clearly(multi, synth_frames):
     wrist = multi.members[WRIST]
     with pytest.raises(KeyError, match="no frames of camera"):
         multi.score_views({WRIST: nominal})
-    with pytest.raises(ValueError, match="trained on 'observation.images.wrist'"):
+    with pytest.raises(ValueError, match="frame detector of camera 'observation.images.wrist'"):
         MultiCameraDetector({WRIST: wrist, SCENE: wrist}, {WRIST: 1.0, SCENE: 1.0})
     with pytest.raises(ValueError, match="finite and > 0"):
         MultiCameraDetector(multi.members, {WRIST: 1.0, SCENE: 0.0})
-    with pytest.raises(ValueError, match=">= 2 cameras"):
+    with pytest.raises(ValueError, match=">= 2 members"):
         MultiCameraDetector({WRIST: wrist}, {WRIST: 1.0})

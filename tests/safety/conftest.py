@@ -32,6 +32,12 @@ class BrightnessScorer:
     def make_debouncer(self) -> NofMDebounce:
         return NofMDebounce(self.debounce_n, self.debounce_m)
 
+    def reset(self) -> None:
+        """Brightness needs no history."""
+
+    def observe(self, views: dict[str, np.ndarray]) -> None:
+        """Brightness needs no history."""
+
 
 @pytest.fixture
 def layout() -> RobotLayoutConfig:

@@ -185,6 +185,33 @@ def test_detection_stride_scores_every_nth_idle_frame_and_every_frame_once_a_hit
     assert layer.records[first_alarm].stage_name == "ER1"
 
 
+class HistoryScorer(BrightnessScorer):
+    """Remembers every frame that reached it, scored or only observed, like a temporal detector."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.seen, self.resets = [], 0
+
+    def reset(self):
+        self.seen, self.resets = [], self.resets + 1
+
+    def score(self, frames):
+        self.seen += ["scored"] * len(frames)
+        return super().score(frames)
+
+    def observe(self, views):
+        self.seen += ["observed"] * len(views[self.camera_key])
+
+
+def test_detection_stride_hands_every_skipped_frame_to_the_detector_and_reset_starts_its_history():
+    scorer = HistoryScorer(threshold=0.9)
+    layer = make_layer(scorer, detection_stride=3)
+    for seed in (0, 1):
+        run_episode(layer, ReachEnv(), seed=seed, max_steps=9)
+        assert scorer.resets == 1 + seed and len(layer.records) >= 4
+        assert scorer.seen == ["observed" if step % 3 else "scored" for step in range(len(layer.records))]
+
+
 def test_detection_stride_still_holds_still_when_a_skipped_frame_is_missing(obs):
     layer = make_layer(CountingScorer(threshold=0.9), detection_stride=3)
     layer.reset()
