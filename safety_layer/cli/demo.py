@@ -44,6 +44,9 @@ class DemoConfig:
     # half sees bowls taken away or turned over. One key trains a single-camera detector.
     detector_camera_keys: list[str] = field(
         default_factory=lambda: ["observation.images.wrist", "observation.images.scene"])
+    # A temporal member on this fixed camera (one of detector_camera_keys) sees bowls being shaken or
+    # moved, which no single frame shows; None leaves it out (it needs several cameras).
+    detector_motion_camera_key: str | None = "observation.images.scene"
     # The conformal threshold needs >= 1/rate - 1 held-out nominal frames: 2 % fits a small demo.
     detector_false_alarm_rate: float = 0.02
     success_model_config: Path = REPO_ROOT / "configs/safety/fit_success_model_bowl.yaml"
@@ -52,10 +55,12 @@ class DemoConfig:
     min_policy_successes: int = 5
 
 
-def _camera_flag(keys: list[str]) -> str:
+def _camera_flags(keys: list[str], motion_key: str | None) -> list[str]:
     if not keys:
         raise ValueError("detector_camera_keys needs at least one camera key")
-    return f"--camera_key={keys[0]}" if len(keys) == 1 else f"--camera_keys=[{','.join(keys)}]"
+    if len(keys) == 1:
+        return [f"--camera_key={keys[0]}"]
+    return [f"--camera_keys=[{','.join(keys)}]"] + ([] if motion_key is None else [f"--motion.camera_key={motion_key}"])
 
 
 def _script(name: str) -> str:
@@ -142,7 +147,8 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                                             *_detector_rollouts(data),
                                             "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
                                             f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
-                                            _camera_flag(cfg.detector_camera_keys),
+                                            *_camera_flags(cfg.detector_camera_keys,
+                                                           cfg.detector_motion_camera_key),
                                             f"--output_dir={out / 'detector'}"], out / "detector"),
         Step("fit the success model", lambda: [_script("safety-fit-success-model"),
                                                f"--config_path={cfg.success_model_config}",

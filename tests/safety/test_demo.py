@@ -62,7 +62,9 @@ def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_
         assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in command
         assert (rollouts in command) == uses_rollouts
         assert "--camera_keys=[observation.images.wrist,observation.images.scene]" in command
+        assert "--motion.camera_key=observation.images.scene" in command
     wrist_only = next(s for s in demo.build_steps(demo.DemoConfig(
         output_dir=tmp_path, detector_camera_keys=["observation.images.wrist"])) if s.name == "train the detector")
     command = wrist_only.command()
-    assert "--camera_key=observation.images.wrist" in command and not any(a.startswith("--camera_keys") for a in command)
+    assert "--camera_key=observation.images.wrist" in command
+    assert not any(a.startswith(("--camera_keys", "--motion")) for a in command)
