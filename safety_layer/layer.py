@@ -72,10 +72,16 @@ class SafetyLayerConfig:
     # more than the policy; n > 1 trades up to n - 1 frames of detection delay for that cost. Skipped
     # frames are still checked (present, right shape), so a camera that stops still stops the arm.
     detection_stride: int = 1
+    # Hysteresis: while the ladder recovers, a frame counts as anomalous from this fraction of the
+    # threshold on, so a score that hovers just under the alarm level (a bowl still missing, seen from
+    # the held pose) does not hand control back early. 1.0 uses the same threshold both ways.
+    clear_threshold_fraction: float = 1.0
 
     def __post_init__(self):
         if self.detection_stride < 1:
             raise ValueError(f"detection_stride must be >= 1 (1 scores every frame), got {self.detection_stride}")
+        if not 0.0 < self.clear_threshold_fraction <= 1.0:
+            raise ValueError(f"clear_threshold_fraction must be in (0, 1], got {self.clear_threshold_fraction}")
 
 
 @dataclass
@@ -158,7 +164,10 @@ class SafetyMonitor:
             self._check_batch(observation)
             record.layer_s = time.perf_counter() - start
             return True
-        record.threshold = float(self.detector.threshold)
+        # The level this frame is judged against: the alarm threshold, or the lower clearing level while
+        # the ladder recovers (logged as the threshold, so the timeline shows why it kept recovering).
+        record.threshold = float(self.detector.threshold) * (
+            1.0 if self.ladder.stage == Stage.NONE else self.config.clear_threshold_fraction)
         ee_pos, problem = self._read_ee_pos(observation)
         scored = problem is None and not self._skips_scoring(step)
         if scored:

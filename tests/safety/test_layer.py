@@ -221,6 +221,33 @@ def test_detection_stride_still_holds_still_when_a_skipped_frame_is_missing(obs)
     assert "missing camera" in layer.records[-1].fail_safe and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
 
 
+class SequenceScorer(BrightnessScorer):
+    """Scores its frames by a script, one value per call."""
+
+    def __init__(self, scores, **kw):
+        super().__init__(**kw)
+        self.scores = iter(scores)
+
+    def score(self, frames):
+        return np.full(len(frames), next(self.scores), np.float32)
+
+
+@pytest.mark.parametrize("fraction, after_er1", [(1.0, "NONE"), (0.9, "ER2")])
+def test_while_recovering_a_score_under_the_threshold_but_over_the_clearing_level_keeps_it_recovering(
+        obs, fraction, after_er1):
+    # Threshold 0.9: two frames at 1.0 raise the alarm, then the score hovers at 0.85 (clearing level 0.81).
+    layer = make_layer(SequenceScorer([1.0, 1.0] + [0.85] * 30, threshold=0.9), clear_threshold_fraction=fraction)
+    layer.reset()
+    for _ in range(14):
+        layer.select_action(dict(obs))
+    stages = [r.stage_name for r in layer.records]
+    assert stages[:12] == ["NONE"] + ["ER1"] * 11  # the alarm's step, then er1_hold_s=1.0 at 10 fps
+    assert stages[12] == after_er1
+    assert layer.records[5].threshold == pytest.approx(0.9 * fraction)  # the level it was judged against
+    with pytest.raises(ValueError, match="clear_threshold_fraction must be in"):
+        SafetyLayerConfig(layout=LAYOUT, clear_threshold_fraction=0.0)
+
+
 def test_detection_stride_must_be_positive():
     with pytest.raises(ValueError, match="detection_stride must be >= 1"):
         SafetyLayerConfig(layout=LAYOUT, detection_stride=0)
