@@ -38,3 +38,7 @@ concurrent_detection: true
 # Score every frame. A chunked policy whose steps are mostly queue pops (ACT) may use 2-10: frames are
 # then scored every n-th step while nothing is amiss, and every step once a frame is over threshold.
 detection_stride: 1
+# Hysteresis: while recovering, a frame counts as anomalous from this fraction of the threshold on.
+# 0.9 did not help octo's paper suite (65 % under anomalies either way, 85 % against 87 % nominal with
+# the layer; README, "Removed bowls"), so both directions use the same threshold.
+clear_threshold_fraction: 1.0
