@@ -22,7 +22,12 @@ from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.dino import DinoConfig, train_dino
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
 from safety_layer.detector.motion import MotionDetector, lagged_differences
-from safety_layer.detector.multi import MultiCameraDetector, combined_score, member_dirname, motion_member_name
+from safety_layer.detector.multi import (
+    MultiCameraDetector,
+    combined_score,
+    member_dirname,
+    motion_member_name,
+)
 from safety_layer.detector.preprocess import crop_roi, validate_roi
 from safety_layer.detector.threshold import (
     ThresholdResult,
