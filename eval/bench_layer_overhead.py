@@ -41,11 +41,12 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
-    detector = load_detector(args.detector_path)
-    detector.use_threshold(args.threshold)
     success_model = SuccessModel.load(args.success_model_path)
     layers = {}
     for concurrent in (True, False):
+        # One detector per layer: a temporal member keeps the history of the frames its layer saw.
+        detector = load_detector(args.detector_path)
+        detector.use_threshold(args.threshold)
         layer_cfg = resolve_preset("bowl")
         layer_cfg.concurrent_detection = concurrent
         layer_cfg.detection_stride = args.detection_stride

@@ -169,7 +169,7 @@ class SafetyMonitor:
         record.threshold = float(self.detector.threshold) * (
             1.0 if self.ladder.stage == Stage.NONE else self.config.clear_threshold_fraction)
         ee_pos, problem = self._read_ee_pos(observation)
-        scored = problem is None and not self._skips_scoring(step)
+        scored = problem is None and self.scores_frame(step)
         if scored:
             record.score, problem = self._score(observation, record)
         elif problem is None:
@@ -191,10 +191,12 @@ class SafetyMonitor:
         record.layer_s = time.perf_counter() - start
         return decision.translation is None
 
-    def _skips_scoring(self, step: int) -> bool:
+    def scores_frame(self, step: int | None = None) -> bool:
+        """Whether the frame of `step` (default: the next one) will be scored, or only checked."""
+        step = len(self.records) if step is None else step
         stride = self.config.detection_stride
-        return (stride > 1 and step % stride != 0 and self.ladder.stage == Stage.NONE
-                and not self.debouncer.has_hits)
+        return not (stride > 1 and step % stride != 0 and self.ladder.stage == Stage.NONE
+                    and not self.debouncer.has_hits)
 
     def _observe_unscored(self, observation: dict) -> str | None:
         """A skipped frame is still checked and handed to the detector's history; the problem, if any."""
@@ -379,7 +381,9 @@ class SafetyLayer:
     def select_action(self, observation: dict) -> torch.Tensor:
         start = time.perf_counter()
         ladder = self.monitor.ladder
-        if self.monitor.config.concurrent_detection and ladder is not None and ladder.stage == Stage.NONE:
+        # Overlap only pays when the frame is scored: handing a queue pop to a thread costs more than it.
+        if (self.monitor.config.concurrent_detection and ladder is not None and ladder.stage == Stage.NONE
+                and self.monitor.scores_frame()):
             action, policy_s = self._judge_while_policy_runs(observation)
         else:
             action, policy_s = None, 0.0

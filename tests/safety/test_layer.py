@@ -1,5 +1,6 @@
 """SafetyLayer decisions: nominal pass-through, fail-safe cases, budget, and an occluder episode."""
 
+import threading
 import time
 
 import numpy as np
@@ -210,6 +211,24 @@ def test_detection_stride_hands_every_skipped_frame_to_the_detector_and_reset_st
         run_episode(layer, ReachEnv(), seed=seed, max_steps=9)
         assert scorer.resets == 1 + seed and len(layer.records) >= 4
         assert scorer.seen == ["observed" if step % 3 else "scored" for step in range(len(layer.records))]
+
+
+class ThreadRecordingPolicyMixin:
+    def select_action(self, batch):
+        self.threads.append(threading.current_thread().name)
+        return super().select_action(batch)
+
+
+def test_concurrent_detection_runs_the_policy_inline_on_frames_the_stride_skips():
+    policy = make_policy()
+    policy.__class__ = type("ThreadRecordingPolicy", (ThreadRecordingPolicyMixin, type(policy)), {})
+    policy.threads = []
+    layer = make_layer(CountingScorer(threshold=0.9), policy=policy, detection_stride=3, concurrent_detection=True)
+    run_episode(layer, ReachEnv(), seed=0, max_steps=9)
+    layer.close()
+    on_worker = [name.startswith("safety-policy") for name in policy.threads]
+    assert len(on_worker) == len(layer.records) >= 4
+    assert on_worker == [step % 3 == 0 for step in range(len(layer.records))]
 
 
 def test_detection_stride_still_holds_still_when_a_skipped_frame_is_missing(obs):
