@@ -249,7 +249,7 @@ class SafetyMonitor:
             frame = frame.detach().cpu()
             if frame.ndim == 4 and frame.shape[1] == 3:
                 frame = frame.permute(0, 2, 3, 1)
-            frame = frame.numpy()
+            frame = frame.contiguous().numpy()  # one copy; every later pass then reads contiguous memory
         frame = np.asarray(frame)
         if frame.ndim == 3:
             frame = frame[None]
@@ -261,9 +261,9 @@ class SafetyMonitor:
             return frame, None
         if not np.issubdtype(frame.dtype, np.floating):
             return None, f"camera {key} has dtype {frame.dtype}, expected uint8 or float in [0, 1]"
-        if not np.all(np.isfinite(frame)):
-            return None, f"camera {key} frame contains NaN/inf"
-        if frame.min() < 0.0 or frame.max() > 1.0:
+        if not (frame.min() >= 0.0 and frame.max() <= 1.0):  # also false for NaN; name which it is
+            if not np.all(np.isfinite(frame)):
+                return None, f"camera {key} frame contains NaN/inf"
             return None, f"camera {key} float frame outside [0, 1]"
         return np.round(frame * 255.0).astype(np.uint8), None
 
