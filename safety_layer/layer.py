@@ -70,7 +70,8 @@ class SafetyLayerConfig:
     # Score every n-th frame while the ladder is idle and the debounce window holds no hit, every frame
     # otherwise. A chunked policy (ACT) spends most steps popping its queue, so scoring each frame costs
     # more than the policy; n > 1 trades up to n - 1 frames of detection delay for that cost. Skipped
-    # frames are still checked (present, right shape), so a camera that stops still stops the arm.
+    # frames are still checked (present, right shape, finite), so a camera that stops still stops the
+    # arm, and the policy runs inline on them: there is no scoring to overlap with.
     detection_stride: int = 1
     # Hysteresis: while the ladder recovers, a frame counts as anomalous from this fraction of the
     # threshold on, so a score that hovers just under the alarm level (a bowl still missing, seen from

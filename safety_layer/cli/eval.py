@@ -151,13 +151,18 @@ def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, se
         success = success or _is_success(info)
         if terminated[0] or truncated[0] or success:
             break
-    return episode_metrics(layer.records, labels, types, rewards, success, seed, ladder, attempts0)
+    gripper = layer.monitor.config.gripper
+    released = [abs(r.gripper_filtered - gripper.open_value) < abs(r.gripper_filtered - gripper.closed_value)
+                for r in layer.records]
+    return episode_metrics(layer.records, labels, types, rewards, success, seed, ladder, attempts0, released)
 
 
 def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[str], rewards: list[float],
-                    success: bool, seed: int, ladder, attempts0: dict) -> dict:
+                    success: bool, seed: int, ladder, attempts0: dict, released: list[bool]) -> dict:
+    """`released[i]`: step i's executed gripper command was open (the held object let go)."""
     alarms = [r.anomaly for r in records]
     onset = labels.index(True) if any(labels) else None
+    first_release = released.index(True) if any(released) else None
     first_alarm = alarms.index(True) if any(alarms) else None
     delay = None
     if onset is not None:
@@ -170,6 +175,10 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
         "anomaly_types": sorted(types), "gt_anomalous": onset is not None, "gt_onset_step": onset,
         "first_alarm_step": first_alarm, "detection_delay_steps": delay,
+        # An anomaly that starts after the gripper first opened came too late for any recovery: the
+        # object was let go on a frame that showed nothing wrong.
+        "first_release_step": first_release,
+        "anomaly_after_release": onset is not None and first_release is not None and onset > first_release,
         # With several cameras: those over threshold when the alarm first rose (who saw it).
         "first_alarm_cameras": [] if first_alarm is None else sorted(
             k for k, v in records[first_alarm].camera_scores.items() if v >= records[first_alarm].threshold),
@@ -191,6 +200,7 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
     nominal = [e for e in episodes if not e["gt_anomalous"]]
     anomalous = [e for e in episodes if e["gt_anomalous"]]
     delays = [e["detection_delay_steps"] for e in anomalous if e["detection_delay_steps"] is not None]
+    before_release = [e for e in anomalous if not e["anomaly_after_release"]]
     by_type: dict[str, list[bool]] = {}
     for e in episodes:
         for t in e["anomaly_types"] or ["none"]:
@@ -213,6 +223,8 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
         "detection_delay_steps": {"values": delays, "mean": float(np.mean(delays)) if delays else None,
                                   "median": float(np.median(delays)) if delays else None},
         "success_by_anomaly_type": {t: _rate(sum(v), len(v)) for t, v in sorted(by_type.items())},
+        "anomalies_after_release": _rate(len(anomalous) - len(before_release), len(anomalous)),
+        "success_anomaly_before_release": _rate(sum(e["success"] for e in before_release), len(before_release)),
         "gave_up_episodes": sum(e["gave_up"] for e in episodes),
         "fail_safe_steps": sum(e["fail_safe_steps"] for e in episodes),
         # Per step the policy acted: the wall time the layer adds to the policy's own step (with
@@ -239,6 +251,12 @@ def markdown_tables(infos: list[dict]) -> str:
         o = info["overall"]
         lo, hi = o["pc_success_ci95"]
         lines.append(f"| {condition_name(info)} | {o['pc_success']:.1f}% | [{lo:.1f}, {hi:.1f}] | {o['n_episodes']} |")
+    for info in infos:  # eval_info files from before this split have no such keys
+        late, rest = info["safety"].get("anomalies_after_release"), info["safety"].get("success_anomaly_before_release")
+        if late and late["n"]:
+            lines.append(f"\n{condition_name(info)}: {late['k']}/{late['n']} anomalies began after the gripper first "
+                         f"opened, too late for any recovery; success on the other {rest['n']}: {rest['pc']:.1f}% "
+                         f"[{rest['ci95_pc'][0]:.1f}, {rest['ci95_pc'][1]:.1f}]")
     for info in infos:
         s = info["safety"]
         if not s["enabled"]:

@@ -11,7 +11,15 @@ import yaml
 from conftest import BrightnessScorer
 from reach_kit import ENV_TYPE, save_checkpoint
 
-from safety_layer.cli.eval import eval_safety, markdown_tables, parse_config, wilson_interval
+from safety_layer.cli.eval import (
+    episode_metrics,
+    eval_safety,
+    markdown_tables,
+    parse_config,
+    safety_metrics,
+    wilson_interval,
+)
+from safety_layer.layer import StepRecord
 
 PRESET = {
     "layout": {"ee_pos_state_indices": [0, 1, 2], "translation_action_indices": [0, 1, 2],
@@ -103,6 +111,29 @@ def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_pa
     assert info["safety"]["false_alarms_nominal_episodes"] == {"n": 2, "k": 0, "pc": 0.0,
                                                                "ci95_pc": pytest.approx([0.0, 65.76], abs=0.01)}
     assert "Nominal execution (without anomalies)" in markdown_tables([info])
+
+
+def test_anomalies_that_begin_after_the_gripper_opened_are_counted_apart():
+    def episode(onset, release, success):
+        n = 8
+        records = [StepRecord(step=i, sim_time=i / 10) for i in range(n)]
+        labels = [onset is not None and i >= onset for i in range(n)]
+        released = [release is not None and i >= release for i in range(n)]
+        return episode_metrics(records, labels, set(), [0.0] * n, success, 0, None, {}, released)
+
+    episodes = [episode(onset=5, release=3, success=False),  # the object was let go before the anomaly
+                episode(onset=3, release=3, success=True),  # same step: the frame already showed it
+                episode(onset=2, release=None, success=False),
+                episode(onset=None, release=4, success=True)]  # nominal
+    assert [e["anomaly_after_release"] for e in episodes] == [True, False, False, False]
+    assert [e["first_release_step"] for e in episodes] == [3, 3, None, 4]
+    s = safety_metrics(episodes, ladder=None)
+    assert (s["anomalies_after_release"]["k"], s["anomalies_after_release"]["n"]) == (1, 3)
+    assert (s["success_anomaly_before_release"]["k"], s["success_anomaly_before_release"]["n"]) == (1, 2)
+    info = {"overall": {"pc_success": 50.0, "pc_success_ci95": [15.0, 85.0], "n_episodes": 4},
+            "safety": {"enabled": False, "anomalies": "paper", **s}}
+    assert "1/3 anomalies began after the gripper first opened" in markdown_tables([info])
+    assert "success on the other 2: 50.0%" in markdown_tables([info])
 
 
 def test_wilson_interval_known_values():
