@@ -11,10 +11,6 @@ from pathlib import Path
 from safety_layer.cli.eval import wilson_interval
 
 
-def _all(episode: dict) -> bool:
-    return True
-
-
 def _before_release(episode: dict) -> bool | None:
     """Anomalous episodes whose anomaly began before the gripper first opened (None: not recorded)."""
     if "anomaly_after_release" not in episode:
@@ -22,11 +18,11 @@ def _before_release(episode: dict) -> bool | None:
     return episode["gt_anomalous"] and not episode["anomaly_after_release"]
 
 
-# (condition folder, row label, which of its episodes count)
-ROWS = [("nominal", "Nominal, without the layer", _all),
-        ("paper_without", "`paper` anomalies, without the layer", _all),
-        ("paper_with", "`paper` anomalies, with the layer", _all),
-        ("nominal_with", "Nominal, with the layer", _all),
+# (condition folder, row label, which of its episodes count: None for all)
+ROWS = [("nominal", "Nominal, without the layer", None),
+        ("paper_without", "`paper` anomalies, without the layer", None),
+        ("paper_with", "`paper` anomalies, with the layer", None),
+        ("nominal_with", "Nominal, with the layer", None),
         ("paper_without", "`paper`, anomaly began before the gripper opened, without the layer", _before_release),
         ("paper_with", "`paper`, anomaly began before the gripper opened, with the layer", _before_release)]
 
@@ -45,14 +41,14 @@ def main() -> None:
         for d in seed_dirs:
             path = d / name / "eval_info.json"
             episodes = json.loads(path.read_text())["per_episode"] if path.is_file() else []
-            selected = [counts(e) for e in episodes]
+            selected = [True] * len(episodes) if counts is None else [counts(e) for e in episodes]
             if not episodes or None in selected or not any(selected):
                 cells.append("-")
                 continue
             episodes = [e for e, keep in zip(episodes, selected, strict=True) if keep]
             k, n = sum(e["success"] for e in episodes), len(episodes)
             k_all, n_all = k_all + k, n_all + n
-            cells.append(f"{100 * k / n:.0f} % ({n} ep.)" if counts is not _all else f"{100 * k / n:.0f} %")
+            cells.append(f"{100 * k / n:.0f} %" if counts is None else f"{100 * k / n:.0f} % ({n} ep.)")
         lo, hi = (100 * b for b in wilson_interval(k_all, n_all)) if n_all else (float("nan"),) * 2
         pooled = f"**{100 * k_all / n_all:.0f} %** [{lo:.0f}, {hi:.0f}] ({n_all} ep.)" if n_all else "-"
         print(f"| {label} | {' | '.join(cells)} | {pooled} |")
