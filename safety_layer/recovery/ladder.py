@@ -52,6 +52,10 @@ class RecoveryConfig:
     # outlasts the ladder (a bowl taken away for longer than the recovery takes) is then not the end of
     # the episode. False: hold still until the episode ends.
     resume_after_give_up: bool = True
+    # An alarm this soon after a hand-back is the same anomaly back (the policy returned to the view the
+    # last stage moved away from): the ladder goes on from the stage after the one that cleared it
+    # instead of starting again at ER1. 0 starts every alarm at ER1.
+    recurrence_s: float = 0.0
     seed: int = 0
 
 
@@ -99,6 +103,8 @@ class RecoveryLadder:
         """New episode: no stage active, ER3 budget restored. Counters persist across episodes."""
         self.stage = Stage.NONE
         self.resets_used = 0
+        self._last_cleared: Stage | None = None  # the stage that last handed back, while a recurrence counts
+        self._steps_since_hand_back = 0
         self._target: np.ndarray | None = None
         self._move_steps_left = 0
         self._hold_steps_left = 0
@@ -153,8 +159,15 @@ class RecoveryLadder:
             return self._given_up(ee_pos, alarm)
         if self.stage == Stage.NONE:
             if not alarm:
+                self._steps_since_hand_back += 1
                 return LadderDecision(Stage.NONE, None)
-            event = "anomaly -> " + self._start(Stage.ER1, ee_pos)
+            recurs = (self._last_cleared is not None
+                      and self._steps_since_hand_back < round(self.config.recurrence_s * self.layout.fps))
+            if recurs:
+                event = (f"anomaly back {self._steps_since_hand_back} steps after {self._last_cleared.name} "
+                         "handed back -> " + self._start(self._next_stage(self._last_cleared), ee_pos))
+            else:
+                event = "anomaly -> " + self._start(Stage.ER1, ee_pos)
             return LadderDecision(self.stage, self._motion(ee_pos), event)
 
         motion = self._motion(ee_pos)
@@ -168,15 +181,22 @@ class RecoveryLadder:
         reset_policy = finished == Stage.ER3
         if not alarm:
             self.cleared[finished] += 1
-            self.stage = Stage.NONE
+            self._hand_back(finished)
             return LadderDecision(Stage.NONE, None, f"{finished.name} cleared the anomaly: hand back to policy",
                                   reset_policy=True)
-        if finished == Stage.ER1:
-            following = Stage.ER2
-        else:  # ER2 or ER3; the reset budget is per episode, so it may be spent by an earlier anomaly
-            following = Stage.ER3 if self.resets_used < self.config.max_resets else Stage.GIVE_UP
-        event = f"{finished.name} did not clear the anomaly -> " + self._start(following, ee_pos)
+        event = f"{finished.name} did not clear the anomaly -> " + self._start(self._next_stage(finished), ee_pos)
         return LadderDecision(self.stage, self._motion(ee_pos), event, reset_policy=reset_policy)
+
+    def _next_stage(self, stage: Stage) -> Stage:
+        """The stage to try after `stage` did not (lastingly) clear the anomaly."""
+        if stage == Stage.ER1:
+            return Stage.ER2
+        # ER2, ER3 or a give-up; the reset budget is per episode, so it may be spent by an earlier anomaly
+        return Stage.ER3 if self.resets_used < self.config.max_resets else Stage.GIVE_UP
+
+    def _hand_back(self, stage: Stage) -> None:
+        self.stage = Stage.NONE
+        self._last_cleared, self._steps_since_hand_back = stage, 0
 
     def _given_up(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
         """Holds still; hands back once the alarm has been clear for settle_s (if configured to)."""
@@ -187,7 +207,7 @@ class RecoveryLadder:
         if self._hold_steps_left > 0:
             self._hold_steps_left -= 1
             return hold
-        self.stage = Stage.NONE
         self.cleared[Stage.GIVE_UP] += 1
+        self._hand_back(Stage.GIVE_UP)
         return LadderDecision(Stage.NONE, None, "the anomaly cleared after giving up: hand back to policy",
                               reset_policy=True)

@@ -89,6 +89,25 @@ def test_hand_back_when_anomaly_clears_after_er1(layout, success_model):
     assert np.allclose(trajectory, START)  # ER1 never moves
 
 
+@pytest.mark.parametrize("recurrence_s, second_start", [(0.0, Stage.ER1), (1.0, Stage.ER2)])
+def test_an_alarm_soon_after_a_hand_back_goes_on_to_the_next_stage(layout, success_model, recurrence_s,
+                                                                     second_start):
+    cfg = RecoveryConfig(er1_hold_s=1.0, max_resets=1, recurrence_s=recurrence_s)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    # ER1 (1 + 10 steps) clears and hands back at step 11; the alarm is back 5 steps (0.5 s) later.
+    decisions, _ = _run(ladder, [True] * 3 + [False] * 14 + [True] * 3)
+    hand_back = next(i for i, d in enumerate(decisions) if "ER1 cleared" in d.event)
+    starts = [d for d in decisions[hand_back:] if "->" in d.event]
+    assert len(starts) == 1 and starts[0].stage == second_start
+    if recurrence_s:
+        assert "anomaly back 5 steps after ER1 handed back" in starts[0].event
+    # An alarm later than recurrence_s after a hand-back starts at ER1 again.
+    ladder.reset()
+    _run(ladder, [True] * 3 + [False] * 11)
+    decisions, _ = _run(ladder, [False] * 15 + [True])
+    assert decisions[-1].stage == Stage.ER1
+
+
 def test_er2_offset_then_er3_reaches_a_success_sample(layout, success_model):
     cfg = RecoveryConfig(er1_hold_s=0.1, settle_s=0.2, max_resets=1, seed=3)
     ladder = RecoveryLadder(cfg, layout, success_model)
