@@ -26,6 +26,9 @@ recovery:
   max_resets: 2
   # After giving up, hand back once the alarm has been clear for settle_s (false: hold still to the end).
   resume_after_give_up: true
+  # An alarm this soon (s) after a hand-back goes on from the next stage instead of ER1. 2.0 gave ACT the
+  # same success under anomalies (77 % pooled either way; README, "Going on up the ladder"): off.
+  recurrence_s: 0.0
   seed: 0
 state_key: observation.state
 frame_shape: [128, 128, 3]
