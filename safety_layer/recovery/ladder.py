@@ -103,7 +103,7 @@ class RecoveryLadder:
         """New episode: no stage active, ER3 budget restored. Counters persist across episodes."""
         self.stage = Stage.NONE
         self.resets_used = 0
-        self._last_cleared: Stage | None = None  # the stage that last handed back, while a recurrence counts
+        self._last_cleared: Stage | None = None  # the stage that last handed back in this episode
         self._steps_since_hand_back = 0
         self._target: np.ndarray | None = None
         self._move_steps_left = 0
