@@ -58,6 +58,43 @@ def test_suites_load_and_draw_their_injectors(make_bowl_env):
     assert len(drawn) >= 5
 
 
+def test_approach_radius_brings_a_late_onset_forward_to_the_approach(make_bowl_env):
+    """The paper suite's anomalies start while the arm moves towards the bowl, not after it let go."""
+    from lerobot_env_bowl.expert import ScriptedExpert
+
+    def onset_and_distance(approach_radius):
+        spec = [{"type": "camera_covered", "onset": 6.0, "at_start": 0.0, "duration": 1.0,
+                 "approach_radius": approach_radius}]
+        env = make_bowl_env(anomalies=spec)
+        obs, info = env.reset(seed=3)
+        expert = ScriptedExpert(env, seed=3, noise=0.0)
+        for step in range(1, 60):
+            distance = np.linalg.norm(env.grip_pos[:2] - env.target_bowl_pos[:2])
+            obs, _, terminated, _, info = env.step(expert.act(obs))
+            if info["anomaly"] or terminated:
+                return step, distance, info["anomaly"], env.holding
+        return None, None, False, env.holding
+
+    step, distance, started, holding = onset_and_distance(0.10)
+    assert started and holding, "the anomaly should begin while the apple is still held"
+    assert step < 60 and distance <= 0.10
+    late_step, _, late_started, _ = onset_and_distance(None)
+    assert not late_started, "without approach_radius the 6 s onset comes after the episode ended"
+    with pytest.raises(ValueError, match="approach_radius"):
+        make_injector("motion_blur", approach_radius=0.0)
+
+
+def test_suite_timing_applies_to_every_injector_unless_it_sets_its_own():
+    spec = {"timing": {"approach_radius": 0.1, "at_start": 0.0},
+            "injectors": {"motion_blur": {}, "bowl_covered": {"approach_radius": 0.05}}}
+    radii = {inj.name: (inj.approach_radius, inj.at_start) for inj in AnomalySchedule.from_spec(spec).injectors}
+    assert radii == {"motion_blur": (0.1, 0.0), "bowl_covered": (0.05, 0.0)}
+    assert {inj.approach_radius for inj in AnomalySchedule.from_spec("paper").injectors} == {0.1}
+    assert {inj.approach_radius for inj in AnomalySchedule.from_spec("paper_fixed_onset").injectors} == {None}
+    with pytest.raises(ValueError, match="timing"):
+        AnomalySchedule.from_spec({"timing": [0.1], "injectors": {"motion_blur": {}}})
+
+
 def test_unknown_names_and_bad_parameters_list_what_exists():
     with pytest.raises(ValueError, match="camera_covered"):
         AnomalySchedule.from_spec("no_such_thing")

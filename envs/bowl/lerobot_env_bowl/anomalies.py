@@ -60,6 +60,8 @@ class SceneContext:
     time_s: float
     camera_id: int
     dt: float  # control period: scene changes made at time_s are what the next image shows
+    grip_pos: np.ndarray  # where the gripper is in the image the policy last saw
+
 
     def since(self, t0: float) -> float:
         """Time elapsed since `t0` by the end of this control step (> 0 on the first active step)."""
@@ -75,6 +77,10 @@ class SceneContext:
     @property
     def target_bowl(self) -> str:
         return f"bowl_{self.target_colour}"
+
+    def gripper_to_target_xy(self) -> float:
+        """Horizontal distance from the gripper to the target bowl's centre, metres."""
+        return float(np.linalg.norm(self.grip_pos[:2] - self.body_pos(self.target_bowl)[:2]))
 
     def free_table_spot(self, rng, near: np.ndarray | None = None, radius=(0.10, 0.20), clearance=None) -> np.ndarray:
         """A table position clear of every bowl, optionally within `radius` of `near`."""
@@ -101,7 +107,12 @@ def _interval(value, what: str) -> tuple[float, float]:
 
 class AnomalyInjector:
     """Base class. Timing as in the paper: at the start (probability `at_start`) or during the episode
-    (onset drawn from `onset`), lasting `duration` seconds, after which the scene is restored."""
+    (onset drawn from `onset`), lasting `duration` seconds, after which the scene is restored.
+
+    `approach_radius` (metres, off by default) keeps the anomaly in the approach, where the paper puts it
+    ("removing the bowl while the robot is moving towards it"): a drawn onset the arm has not reached by
+    the time the gripper comes within that horizontal distance of the target bowl starts then instead.
+    Without it, a fixed onset window falls after the release for a policy that is quick to let go."""
 
     name: ClassVar[str] = ""
     # The cameras whose images this injector is guaranteed to change while active. Scene changes show
@@ -110,12 +121,16 @@ class AnomalyInjector:
     image_space: ClassVar[bool] = False  # True: edits images only, the simulated scene is untouched
     restores: ClassVar[bool] = True  # the scene is exactly as before once the injector ends
 
-    def __init__(self, onset=(0.5, 3.0), at_start: float = 0.3, duration=(5.0, 8.0)):
+    def __init__(self, onset=(0.5, 3.0), at_start: float = 0.3, duration=(5.0, 8.0),
+                 approach_radius: float | None = None):
         self.onset_range = _interval(onset, "onset")
         self.duration_range = _interval(duration, "duration")
         if not 0.0 <= at_start <= 1.0:
             raise ValueError(f"at_start is a probability in [0, 1], got {at_start}")
+        if approach_radius is not None and not approach_radius > 0:
+            raise ValueError(f"approach_radius is a distance in metres > 0 (or null for off), got {approach_radius}")
         self.at_start = at_start
+        self.approach_radius = approach_radius
         self.onset_s, self.duration_s = 0.0, 0.0
 
     def sample(self, rng: np.random.Generator, ctx: SceneContext) -> None:
@@ -125,6 +140,12 @@ class AnomalyInjector:
 
     def is_active(self, t: float) -> bool:
         return self.onset_s <= t + 1e-9 < self.onset_s + self.duration_s
+
+    def start_if_approached(self, ctx: SceneContext) -> None:
+        """Brings a pending onset forward to now once the gripper is within `approach_radius` of the target."""
+        pending = self.onset_s > ctx.time_s + 1e-9
+        if pending and self.approach_radius is not None and ctx.gripper_to_target_xy() <= self.approach_radius:
+            self.onset_s = ctx.time_s
 
     def on_start(self, ctx: SceneContext) -> None: ...
     def on_step(self, ctx: SceneContext) -> None: ...
@@ -452,7 +473,9 @@ class AnomalySchedule:
     @classmethod
     def from_spec(cls, spec: str | list | dict | None) -> AnomalySchedule:
         """`spec`: None/"none"; a suite name or YAML path; "a,b" injector names (optionally
-        `module:name`); a list of names or {"type": name, **params}; or a suite dict."""
+        `module:name`); a list of names or {"type": name, **params}; or a suite dict, whose optional
+        `timing` mapping (onset, at_start, duration, approach_radius) applies to every injector that
+        does not set its own."""
         if spec is None or spec == "" or spec == "none":
             return cls([])
         if isinstance(spec, str):
@@ -466,7 +489,10 @@ class AnomalySchedule:
                                  f"nor an injector {sorted(_REGISTRY)}")
             return cls([make_injector(n) for n in names])
         if isinstance(spec, dict):
-            items = [{"type": name, **(params or {})} for name, params in spec["injectors"].items()]
+            timing = spec.get("timing") or {}
+            if not isinstance(timing, dict):
+                raise ValueError(f"a suite's 'timing' is a mapping such as {{approach_radius: 0.1}}, got {timing!r}")
+            items = [{"type": name, **timing, **(params or {})} for name, params in spec["injectors"].items()]
             weights = [item.pop("weight", 1.0) for item in items]
             return cls([make_injector(item.pop("type"), **item) for item in items], weights,
                        float(spec.get("nominal_fraction", 0.0)))
@@ -500,6 +526,7 @@ class AnomalySchedule:
         inj = self.current
         if inj is None:
             return
+        inj.start_if_approached(ctx)
         active = inj.is_active(ctx.time_s)
         if active and not self._active:
             inj.on_start(ctx)

@@ -232,6 +232,7 @@ class BowlEnv(gym.Env):
             model=self.model, data=self.data, mocap=self._mocap, target_colour=self.target_colour,
             bowl_layout=self.bowl_layout, sun_diffuse=self._sun_diffuse, headlight=self._headlight,
             time_s=self.elapsed_s, camera_id=self.model.camera("wrist").id, dt=1.0 / self.control_hz,
+            grip_pos=self.grip_pos,
         )
 
     # ------------------------------------------------------------------------------------ gym API
