@@ -62,7 +62,6 @@ class SceneContext:
     dt: float  # control period: scene changes made at time_s are what the next image shows
     grip_pos: np.ndarray  # where the gripper is in the image the policy last saw
 
-
     def since(self, t0: float) -> float:
         """Time elapsed since `t0` by the end of this control step (> 0 on the first active step)."""
         return self.time_s - t0 + self.dt
