@@ -77,8 +77,8 @@ def test_approach_radius_brings_a_late_onset_forward_to_the_approach(make_bowl_e
 
     step, distance, started, holding = onset_and_distance(0.10)
     assert started and holding, "the anomaly should begin while the apple is still held"
-    assert step < 60 and distance <= 0.10
-    late_step, _, late_started, _ = onset_and_distance(None)
+    assert distance <= 0.10 and step < 60
+    _, _, late_started, _ = onset_and_distance(None)
     assert not late_started, "without approach_radius the 6 s onset comes after the episode ended"
     with pytest.raises(ValueError, match="approach_radius"):
         make_injector("motion_blur", approach_radius=0.0)
