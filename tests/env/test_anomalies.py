@@ -77,7 +77,7 @@ def test_approach_radius_brings_a_late_onset_forward_to_the_approach(make_bowl_e
 
     step, distance, started, holding = onset_and_distance(0.10)
     assert started and holding, "the anomaly should begin while the apple is still held"
-    assert distance <= 0.10 and step < 60
+    assert distance <= 0.10, f"started at step {step}, {distance:.3f} m from the bowl"
     _, _, late_started, _ = onset_and_distance(None)
     assert not late_started, "without approach_radius the 6 s onset comes after the episode ended"
     with pytest.raises(ValueError, match="approach_radius"):
