@@ -27,7 +27,8 @@ recovery:
   # After giving up, hand back once the alarm has been clear for settle_s (false: hold still to the end).
   resume_after_give_up: true
   # An alarm this soon (s) after a hand-back goes on from the next stage instead of ER1. 2.0 gave ACT the
-  # same success under anomalies (77 % pooled either way; README, "Going on up the ladder"): off.
+  # same success under anomalies (77 % pooled either way, on the paper_fixed_onset suite; README, "Going
+  # on up the ladder"): off.
   recurrence_s: 0.0
   seed: 0
 state_key: observation.state
