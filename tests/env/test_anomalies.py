@@ -1,3 +1,4 @@
+import mujoco
 import numpy as np
 import pytest
 from lerobot_env_bowl.anomalies import (
@@ -7,6 +8,7 @@ from lerobot_env_bowl.anomalies import (
     make_injector,
     register_injector,
 )
+from lerobot_env_bowl.constants import BOWL_COLOURS
 
 HOLD = np.zeros(7)
 ONSET, DURATION, STEPS = 0.5, 1.0, 20  # control at 10 Hz: active for steps 5..14
@@ -148,6 +150,23 @@ def test_an_anomaly_present_at_the_start_shows_in_the_first_frame(make_bowl_env,
     for cam in cls.cameras:
         assert not np.array_equal(nominal["pixels"][cam], injected["pixels"][cam]), \
             f"{name} is labelled at step 0 but the first {cam} frame does not show it"
+
+
+def test_only_an_upside_down_bowl_shows_its_foot(make_bowl_env):
+    """The foot lies inside the table top under a standing bowl: hiding it changes no pixel of an upright
+    scene, and it is what tells a flipped bowl from an upright one."""
+
+    def first_frames(anomalies, show_feet):
+        env = make_bowl_env(anomalies=anomalies, target_colour="blue")
+        feet = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, f"bowl_{c}_foot") for c in BOWL_COLOURS]
+        env.model.geom_group[feet] = 0 if show_feet else 5  # the renderer draws groups 0-2
+        return env.reset(seed=3)[0]["pixels"]
+
+    flipped = [{"type": "bowl_upside_down", "at_start": 1.0}]
+    for cam in ("wrist", "scene"):
+        assert np.array_equal(first_frames(None, True)[cam], first_frames(None, False)[cam]), cam
+        changed = np.any(first_frames(flipped, True)[cam] != first_frames(flipped, False)[cam], axis=-1)
+        assert changed.sum() >= 20, f"the flipped bowl's foot covers only {changed.sum()} {cam} pixels"
 
 
 def test_the_schedule_refuses_to_start_an_episode_over_an_active_injector(make_bowl_env):

@@ -31,6 +31,9 @@ BOWL_WALL_TILT = math.radians(35)
 BOWL_HEIGHT = BOWL_WALL_LENGTH * math.cos(BOWL_WALL_TILT)
 BOWL_RIM_RADIUS = BOWL_BOTTOM_RADIUS + BOWL_WALL_LENGTH * math.sin(BOWL_WALL_TILT)
 BOWL_RGBA = {"red": "0.85 0.12 0.10 1", "green": "0.10 0.65 0.20 1", "blue": "0.12 0.28 0.90 1"}
+# The unglazed foot of a ceramic bowl: shows only when the bowl is upside down.
+BOWL_FOOT_RGBA = "0.86 0.80 0.68 1"
+BOWL_FOOT_RADIUS = 0.035
 PARKED_POS = np.array([0.0, 0.0, -1.0])  # under the table: out of every camera's view
 # Finger joint target while holding the apple (each finger travels 0..0.04 m).
 FINGER_HOLD = APPLE_RADIUS - 0.002
@@ -57,7 +60,11 @@ def _bowl_body(colour: str, n_segments: int = 16) -> str:
     half_width = 1.15 * math.pi * wall_mid_radius / n_segments
     geoms = [
         f'<geom name="bowl_{colour}_bottom" type="cylinder" size="{BOWL_BOTTOM_RADIUS + 0.004} 0.003" '
-        f'pos="0 0 0.003" rgba="{rgba}" class="bowl"/>'
+        f'pos="0 0 0.003" rgba="{rgba}" class="bowl"/>',
+        # Inside the table top while the bowl stands, so an upright bowl renders as without it; without
+        # it a flipped bowl looks like an upright one from above (docs/upside_down.png). No contacts.
+        f'<geom name="bowl_{colour}_foot" type="cylinder" size="{BOWL_FOOT_RADIUS} 0.0005" pos="0 0 -0.001" '
+        f'rgba="{BOWL_FOOT_RGBA}" contype="0" conaffinity="0"/>',
     ]
     for i in range(n_segments):
         yaw = 2 * math.pi * i / n_segments
