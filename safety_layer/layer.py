@@ -135,11 +135,12 @@ class SafetyMonitor:
         self._pending: StepRecord | None = None
         self._ladder_translation: np.ndarray | None = None
 
-    def reset(self, gripper_prefill: float | None = None) -> None:
-        """Starts a new episode (the ladder's per-stage counters keep accumulating)."""
+    def reset(self, gripper_prefill: float | None = None, episode_seed: int | None = None) -> None:
+        """Starts a new episode (the ladder's per-stage counters keep accumulating); `episode_seed` seeds
+        its recovery draws (`RecoveryLadder.reset`)."""
         self.gripper.reset(gripper_prefill)
         if self.ladder is not None:
-            self.ladder.reset()
+            self.ladder.reset(episode_seed)
             self.debouncer.reset()
             self.detector.reset()
         self.records = []
@@ -370,9 +371,9 @@ class SafetyLayer:
         self.preprocessor.reset()
         self.postprocessor.reset()
 
-    def reset(self, gripper_prefill: float | None = None) -> None:
+    def reset(self, gripper_prefill: float | None = None, episode_seed: int | None = None) -> None:
         self.reset_policy()
-        self.monitor.reset(gripper_prefill)
+        self.monitor.reset(gripper_prefill, episode_seed)
 
     def close(self) -> None:
         if self._policy_thread is not None:

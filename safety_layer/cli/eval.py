@@ -127,7 +127,7 @@ def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, se
     """One episode in a 1-env vector env; returns its per-episode metrics."""
     ladder = layer.monitor.ladder
     attempts0 = dict(ladder.attempts) if ladder else {}
-    layer.reset()
+    layer.reset(episode_seed=seed)
     observation, info = env.reset(seed=[seed])
     labels, types, rewards, success = [], set(), [], False
     for _ in range(max_steps):

@@ -99,8 +99,15 @@ class RecoveryLadder:
         self.cleared = {s: 0 for s in RECOVERY_STAGES}
         self.reset()
 
-    def reset(self) -> None:
-        """New episode: no stage active, ER3 budget restored. Counters persist across episodes."""
+    def reset(self, episode_seed: int | None = None) -> None:
+        """New episode: no stage active, ER3 budget restored. Counters persist across episodes.
+
+        With `episode_seed`, the episode's ER2 offsets and ER3 targets depend only on `config.seed` and
+        it, so an episode replays the same whatever ran before it; without, the draws go on from the last
+        episode's.
+        """
+        if episode_seed is not None:
+            self.rng = np.random.default_rng([self.config.seed, episode_seed])
         self.stage = Stage.NONE
         self.resets_used = 0
         self._last_cleared: Stage | None = None  # the stage that last handed back in this episode

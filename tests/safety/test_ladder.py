@@ -140,3 +140,17 @@ def test_er2_target_clipped_to_workspace(layout, success_model):
 def test_er3_without_success_model_is_a_config_error(layout):
     with pytest.raises(ValueError, match="success model"):
         RecoveryLadder(RecoveryConfig(), layout, None)
+
+
+def test_an_episode_seed_makes_the_recovery_draws_independent_of_earlier_episodes(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=0.5, max_resets=2)
+
+    def episode(ladder, seed):
+        ladder.reset(episode_seed=seed)
+        return _run(ladder, [True] * 120)[1]  # through ER2's offset and both ER3 targets
+
+    fresh = episode(RecoveryLadder(cfg, layout, success_model), seed=7)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    episode(ladder, seed=3)
+    assert np.array_equal(episode(ladder, seed=7), fresh)
+    assert not np.allclose(episode(ladder, seed=8), fresh)
