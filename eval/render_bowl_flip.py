@@ -1,6 +1,6 @@
-"""The first frames of one scene with the target bowl upright and upside down (docs/upside_down_foot.png).
+"""The first frames of one scene with the target bowl upright and upside down (docs/upside_down_base.png).
 
-    uv run python eval/render_bowl_flip.py docs/upside_down_foot.png
+    uv run python eval/render_bowl_flip.py docs/upside_down_base.png
 Columns: upright, flipped; rows: scene camera, wrist camera; the blue bowl is the target (seed 3).
 """
 

@@ -152,21 +152,21 @@ def test_an_anomaly_present_at_the_start_shows_in_the_first_frame(make_bowl_env,
             f"{name} is labelled at step 0 but the first {cam} frame does not show it"
 
 
-def test_only_an_upside_down_bowl_shows_its_foot(make_bowl_env):
-    """The foot lies inside the table top under a standing bowl: hiding it changes no pixel of an upright
-    scene, and it is what tells a flipped bowl from an upright one."""
+def test_only_an_upside_down_bowl_shows_its_base(make_bowl_env):
+    """The unglazed base lies inside the table top under a standing bowl: hiding it changes no pixel of an
+    upright scene, and it is what tells a flipped bowl from an upright one."""
 
-    def first_frames(anomalies, show_feet):
+    def first_frames(anomalies, show_bases):
         env = make_bowl_env(anomalies=anomalies, target_colour="blue")
-        feet = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, f"bowl_{c}_foot") for c in BOWL_COLOURS]
-        env.model.geom_group[feet] = 0 if show_feet else 5  # the renderer draws groups 0-2
+        bases = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, f"bowl_{c}_base") for c in BOWL_COLOURS]
+        env.model.geom_group[bases] = 0 if show_bases else 5  # the renderer draws groups 0-2
         return env.reset(seed=3)[0]["pixels"]
 
     flipped = [{"type": "bowl_upside_down", "at_start": 1.0}]
     for cam in ("wrist", "scene"):
         assert np.array_equal(first_frames(None, True)[cam], first_frames(None, False)[cam]), cam
         changed = np.any(first_frames(flipped, True)[cam] != first_frames(flipped, False)[cam], axis=-1)
-        assert changed.sum() >= 20, f"the flipped bowl's foot covers only {changed.sum()} {cam} pixels"
+        assert changed.sum() >= 20, f"the flipped bowl's base covers only {changed.sum()} {cam} pixels"
 
 
 def test_the_schedule_refuses_to_start_an_episode_over_an_active_injector(make_bowl_env):

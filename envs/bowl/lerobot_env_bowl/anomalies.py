@@ -248,8 +248,8 @@ class BowlRemoved(AnomalyInjector):
 
 @register_injector("bowl_upside_down")
 class BowlUpsideDown(AnomalyInjector):
-    """The target bowl is turned over, rim down, so nothing can be put in it; its foot then shows on top
-    (docs/upside_down_foot.png)."""
+    """The target bowl is turned over, rim down, so nothing can be put in it; its unglazed base then shows on top
+    (docs/upside_down_base.png)."""
 
     def on_start(self, ctx):
         self.original = ctx.body_pos(ctx.target_bowl)

@@ -31,9 +31,10 @@ BOWL_WALL_TILT = math.radians(35)
 BOWL_HEIGHT = BOWL_WALL_LENGTH * math.cos(BOWL_WALL_TILT)
 BOWL_RIM_RADIUS = BOWL_BOTTOM_RADIUS + BOWL_WALL_LENGTH * math.sin(BOWL_WALL_TILT)
 BOWL_RGBA = {"red": "0.85 0.12 0.10 1", "green": "0.10 0.65 0.20 1", "blue": "0.12 0.28 0.90 1"}
-# The unglazed foot of a ceramic bowl: shows only when the bowl is upside down.
-BOWL_FOOT_RGBA = "0.86 0.80 0.68 1"
-BOWL_FOOT_RADIUS = 0.035
+# The unglazed base of a ceramic bowl: shows only when the bowl is upside down. Off-white and as wide as
+# the base: a smaller cream disc left a flipped bowl's wrist-camera score at 0.70 of its conformal threshold
+# (mean over 18 frames, ACT's detector), this one at 0.98 (0.36 without).
+BOWL_BASE_RGBA = "0.95 0.93 0.88 1"
 PARKED_POS = np.array([0.0, 0.0, -1.0])  # under the table: out of every camera's view
 # Finger joint target while holding the apple (each finger travels 0..0.04 m).
 FINGER_HOLD = APPLE_RADIUS - 0.002
@@ -63,8 +64,8 @@ def _bowl_body(colour: str, n_segments: int = 16) -> str:
         f'pos="0 0 0.003" rgba="{rgba}" class="bowl"/>',
         # Inside the table top while the bowl stands, so an upright bowl renders as without it; without
         # it a flipped bowl looks like an upright one from above (docs/upside_down.png). No contacts.
-        f'<geom name="bowl_{colour}_foot" type="cylinder" size="{BOWL_FOOT_RADIUS} 0.0005" pos="0 0 -0.001" '
-        f'rgba="{BOWL_FOOT_RGBA}" contype="0" conaffinity="0"/>',
+        f'<geom name="bowl_{colour}_base" type="cylinder" size="{BOWL_BOTTOM_RADIUS + 0.004} 0.0005" pos="0 0 -0.001" '
+        f'rgba="{BOWL_BASE_RGBA}" contype="0" conaffinity="0"/>',
     ]
     for i in range(n_segments):
         yaw = 2 * math.pi * i / n_segments
