@@ -1,8 +1,9 @@
 """Success model F: a Gaussian mixture over the start end-effector positions of successful episodes.
 
 ER3 restarts the policy from a pose drawn from F (paper Sec. III-C). Unlike the authors' code, the
-number of components is chosen by BIC with a fixed seed, samples outside the workspace are rejected,
-and the model is stored as plain JSON (no pickle), so it can be read and audited anywhere.
+number of components is chosen by BIC with a fixed seed, samples outside the workspace or outside the
+box of the start poses it was fit on are rejected, and the model is stored as plain JSON (no pickle), so
+it can be read and audited anywhere.
 """
 
 import json
@@ -15,7 +16,12 @@ SUCCESS_MODEL_FILENAME = "success_model.json"
 
 
 class SuccessModel:
-    """A fitted mixture with full covariances; sampling needs only numpy."""
+    """A fitted mixture with full covariances; sampling needs only numpy.
+
+    `support_low` / `support_high` bound the poses of the episodes it was fit on: a mixture's tails reach
+    poses no successful episode started from (a single Gaussian fit to a uniform start box puts a fifth of
+    its mass outside the box), so sampling keeps to that box as well as to the workspace.
+    """
 
     def __init__(
         self,
@@ -23,6 +29,8 @@ class SuccessModel:
         means: np.ndarray,
         covariances: np.ndarray,
         metadata: dict | None = None,
+        support_low: np.ndarray | None = None,
+        support_high: np.ndarray | None = None,
     ):
         self.weights = np.asarray(weights, dtype=np.float64)
         self.means = np.asarray(means, dtype=np.float64)
@@ -33,6 +41,13 @@ class SuccessModel:
                 f"inconsistent mixture: weights {self.weights.shape}, means {self.means.shape}, "
                 f"covariances {self.covariances.shape}; expected (K,), (K, D), (K, D, D)"
             )
+        if (support_low is None) != (support_high is None):
+            raise ValueError("give both support_low and support_high, or neither")
+        self.support_low = None if support_low is None else np.asarray(support_low, dtype=np.float64)
+        self.support_high = None if support_high is None else np.asarray(support_high, dtype=np.float64)
+        if self.support_low is not None and (self.support_low.shape != (d,) or self.support_high.shape != (d,)):
+            raise ValueError(f"support bounds must have shape ({d},), got {self.support_low.shape} and "
+                             f"{self.support_high.shape}")
         self.metadata = metadata or {}
 
     @property
@@ -63,7 +78,8 @@ class SuccessModel:
         best = fits[int(np.argmin(bics))]
         metadata = {"n_samples": len(x), "bic": dict(zip([str(k) for k in candidates], bics, strict=True)),
                     "seed": seed}
-        return cls(best.weights_, best.means_, best.covariances_, metadata)
+        return cls(best.weights_, best.means_, best.covariances_, metadata,
+                   support_low=x.min(axis=0), support_high=x.max(axis=0))
 
     @classmethod
     def from_dataset(
@@ -94,18 +110,22 @@ class SuccessModel:
         workspace_high: np.ndarray,
         max_draws_per_sample: int = 1000,
     ) -> np.ndarray:
-        """Draws n poses inside [low, high] by rejection; raises if the workspace is (nearly) disjoint."""
+        """Draws n poses inside the workspace [low, high] and the support by rejection; raises if the
+        model's mass there is (nearly) nil."""
         low, high = np.asarray(workspace_low, float), np.asarray(workspace_high, float)
         if low.shape != (self.dim,) or high.shape != (self.dim,):
             raise ValueError(f"workspace bounds must have shape ({self.dim},), got {low.shape} and {high.shape}")
+        if self.support_low is not None:
+            low, high = np.maximum(low, self.support_low), np.minimum(high, self.support_high)
         accepted: list[np.ndarray] = []
         drawn = 0
         while sum(len(a) for a in accepted) < n:
             if drawn >= n * max_draws_per_sample:
                 got = sum(len(a) for a in accepted)
                 raise RuntimeError(
-                    f"success model: only {got} of {n} samples fell inside the workspace {low.tolist()}.."
-                    f"{high.tolist()} after {drawn} draws; the model's means are {self.means.tolist()}. "
+                    f"success model: only {got} of {n} samples fell inside the workspace and the fitted "
+                    f"poses' box, {low.tolist()}..{high.tolist()}, after {drawn} draws; the model's means "
+                    f"are {self.means.tolist()}. "
                     "Check that the workspace config and the model's EE state indices use the same frame "
                     "and units, or refit the model on this setup's episodes."
                 )
@@ -130,6 +150,8 @@ class SuccessModel:
             path = path / SUCCESS_MODEL_FILENAME
         payload = {"weights": self.weights.tolist(), "means": self.means.tolist(),
                    "covariances": self.covariances.tolist(), "metadata": self.metadata}
+        if self.support_low is not None:
+            payload |= {"support_low": self.support_low.tolist(), "support_high": self.support_high.tolist()}
         path.write_text(json.dumps(payload, indent=2))
         return path
 
@@ -141,7 +163,9 @@ class SuccessModel:
         if not path.is_file():
             raise FileNotFoundError(f"no success model at {path}; fit one with `safety-fit-success-model`")
         payload = json.loads(path.read_text())
-        return cls(payload["weights"], payload["means"], payload["covariances"], payload.get("metadata"))
+        # Files written before the support was stored have none: they sample within the workspace only.
+        return cls(payload["weights"], payload["means"], payload["covariances"], payload.get("metadata"),
+                   payload.get("support_low"), payload.get("support_high"))
 
 
 def load_start_poses(

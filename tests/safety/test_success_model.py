@@ -29,6 +29,19 @@ def test_no_sample_leaves_the_workspace_even_with_mass_outside():
     assert np.all(samples >= LOW) and np.all(samples <= HIGH)
 
 
+def test_samples_stay_in_the_box_of_the_poses_it_was_fit_on():
+    # One Gaussian fit to starts drawn uniformly from a box: its raw tails leave the box, its samples do not.
+    starts = np.random.default_rng(0).uniform([0.30, -0.22, 0.20], [0.48, 0.22, 0.36], size=(100, 3))
+    model = SuccessModel.fit(starts, max_components=1)
+    unbounded = SuccessModel(model.weights, model.means, model.covariances)  # a file from before the support
+
+    def outside(x):
+        return np.any((x < starts.min(0)) | (x > starts.max(0)), axis=1)
+
+    assert outside(unbounded.sample(2000, np.random.default_rng(1), LOW, HIGH)).mean() > 0.1
+    assert not outside(model.sample(2000, np.random.default_rng(1), LOW, HIGH)).any()
+
+
 def test_disjoint_workspace_raises_a_clear_error():
     model = SuccessModel.fit(_mixture([[2.0, 2.0, 2.0]]), max_components=1)
     with pytest.raises(RuntimeError, match="inside the workspace"):
@@ -42,6 +55,8 @@ def test_json_round_trip(tmp_path):
     loaded = SuccessModel.load(tmp_path / "sm")
     np.testing.assert_allclose(loaded.means, model.means)
     np.testing.assert_allclose(loaded.covariances, model.covariances)
+    np.testing.assert_allclose(loaded.support_low, model.support_low)
+    np.testing.assert_allclose(loaded.support_high, model.support_high)
     a = model.sample(5, np.random.default_rng(3), LOW, HIGH)
     b = loaded.sample(5, np.random.default_rng(3), LOW, HIGH)
     np.testing.assert_allclose(a, b)
