@@ -1,6 +1,7 @@
 import mujoco
 import numpy as np
 import pytest
+from lerobot_env_bowl import scene
 from lerobot_env_bowl.anomalies import (
     AnomalyInjector,
     AnomalySchedule,
@@ -167,6 +168,24 @@ def test_only_an_upside_down_bowl_shows_its_base(make_bowl_env):
         assert np.array_equal(first_frames(None, True)[cam], first_frames(None, False)[cam]), cam
         changed = np.any(first_frames(flipped, True)[cam] != first_frames(flipped, False)[cam], axis=-1)
         assert changed.sum() >= 20, f"the flipped bowl's base covers only {changed.sum()} {cam} pixels"
+
+
+@pytest.mark.parametrize("spec", [{"type": "bowl_moved", "duration": 0.2},
+                                  {"type": "bowl_removed", "duration": 0.2, "return_elsewhere": 1.0}])
+def test_a_bowl_moved_or_put_back_elsewhere_ends_where_a_nominal_layout_could_put_it(make_bowl_env, spec):
+    env = make_bowl_env(anomalies=[{**spec, "at_start": 1.0}])
+    for seed in range(12):
+        env.reset(seed=seed)
+        before = env._scene_context().body_pos(env._scene_context().target_bowl).copy()
+        for _ in range(4):
+            env.step(HOLD)
+        ctx = env._scene_context()
+        bowls = {name: ctx.body_pos(name)[:2] for name in (f"bowl_{c}" for c in BOWL_COLOURS)}
+        after = bowls[ctx.target_bowl]
+        assert not np.allclose(after, before[:2]), f"seed {seed}: the bowl did not move"
+        assert np.all(after >= scene.BOWL_REGION_LOW) and np.all(after <= scene.BOWL_REGION_HIGH), (seed, after)
+        gaps = [np.linalg.norm(after - xy) for name, xy in bowls.items() if name != ctx.target_bowl]
+        assert min(gaps) >= scene.BOWL_MIN_GAP, (seed, gaps)
 
 
 def test_the_schedule_refuses_to_start_an_episode_over_an_active_injector(make_bowl_env):

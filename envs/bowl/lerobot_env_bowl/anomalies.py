@@ -26,6 +26,9 @@ import yaml
 
 from lerobot_env_bowl import scene
 
+# Table spots (x, y) the arm can reach: where an object that is not a bowl (the distractor) may appear.
+ARM_REACH_LOW, ARM_REACH_HIGH = np.array([0.32, -0.32]), np.array([0.70, 0.32])
+
 _REGISTRY: dict[str, type[AnomalyInjector]] = {}
 
 
@@ -81,18 +84,22 @@ class SceneContext:
         """Horizontal distance from the gripper to the target bowl's centre, metres."""
         return float(np.linalg.norm(self.grip_pos[:2] - self.body_pos(self.target_bowl)[:2]))
 
-    def free_table_spot(self, rng, near: np.ndarray | None = None, radius=(0.10, 0.20), clearance=None) -> np.ndarray:
-        """A table position clear of every bowl, optionally within `radius` of `near`."""
-        clearance = clearance or 2 * scene.BOWL_RIM_RADIUS + 0.02
+    def free_table_spot(self, rng, near: np.ndarray | None = None, radius=(0.10, 0.20), clearance=None,
+                        region=(scene.BOWL_REGION_LOW, scene.BOWL_REGION_HIGH)) -> np.ndarray:
+        """A position in `region` clear of every other bowl, within `radius` of `near` if one is free. By
+        default a spot a nominal layout could have put the bowl on: once a moved bowl has come to rest
+        there, the scene is nominal again, as its label says (with the arm's whole reach, 47 % of moved
+        bowls ended where no nominal layout puts one, and a detector rightly went on flagging them)."""
+        clearance = clearance or scene.BOWL_MIN_GAP
+        low, high = (np.asarray(b, dtype=float) for b in region)
         others = [self.body_pos(f"bowl_{c}")[:2] for c in self.bowl_layout if f"bowl_{c}" != self.target_bowl]
-        for _ in range(500):
-            if near is None:
-                xy = rng.uniform([0.40, -0.27], [0.66, 0.27])
+        for attempt in range(1000):
+            if near is None or attempt >= 500:  # nothing free within `radius`: anywhere in the region
+                xy = rng.uniform(low, high)
             else:
                 angle, dist = rng.uniform(0, 2 * math.pi), rng.uniform(*radius)
                 xy = near[:2] + dist * np.array([math.cos(angle), math.sin(angle)])
-            in_reach = 0.32 <= xy[0] <= 0.70 and abs(xy[1]) <= 0.32
-            if in_reach and all(np.linalg.norm(xy - o) >= clearance for o in others):
+            if np.all((xy >= low) & (xy <= high)) and all(np.linalg.norm(xy - o) >= clearance for o in others):
                 return np.array([*xy, scene.TABLE_TOP_Z])
         return np.array([*(near[:2] if near is not None else [0.5, 0.0]), scene.TABLE_TOP_Z])
 
@@ -390,7 +397,8 @@ class Distractor(AnomalyInjector):
 
     def on_start(self, ctx):
         spot = ctx.free_table_spot(self.rng, near=ctx.body_pos(ctx.target_bowl),
-                                   radius=(scene.BOWL_RIM_RADIUS + 0.05, 0.16), clearance=scene.BOWL_RIM_RADIUS + 0.05)
+                                   radius=(scene.BOWL_RIM_RADIUS + 0.05, 0.16), clearance=scene.BOWL_RIM_RADIUS + 0.05,
+                                   region=(ARM_REACH_LOW, ARM_REACH_HIGH))
         ctx.set_body("distractor", spot)
 
     def on_end(self, ctx):

@@ -282,12 +282,10 @@ class BowlEnv(gym.Env):
 
     def _sample_bowl_layout(self, rng) -> dict[str, np.ndarray]:
         """Three non-overlapping bowls in the arm's reach; rejection sampling with a fixed budget."""
-        low, high = np.array([0.40, -0.27]), np.array([0.66, 0.27])
-        min_gap = 2 * scene.BOWL_RIM_RADIUS + 0.03
         for _ in range(1000):
-            xy = rng.uniform(low, high, size=(3, 2))
+            xy = rng.uniform(scene.BOWL_REGION_LOW, scene.BOWL_REGION_HIGH, size=(3, 2))
             gaps = [np.linalg.norm(xy[i] - xy[j]) for i in range(3) for j in range(i + 1, 3)]
-            if min(gaps) >= min_gap:
+            if min(gaps) >= scene.BOWL_MIN_GAP:
                 return {c: np.array([*xy[i], scene.TABLE_TOP_Z]) for i, c in enumerate(BOWL_COLOURS)}
         raise RuntimeError("could not place three non-overlapping bowls; widen the bowl region")
 

@@ -35,6 +35,9 @@ BOWL_RGBA = {"red": "0.85 0.12 0.10 1", "green": "0.10 0.65 0.20 1", "blue": "0.
 # the base: a smaller cream disc left a flipped bowl's wrist-camera score at 0.70 of its conformal threshold
 # (mean over 18 frames, ACT's detector), this one at 0.98 (0.36 without).
 BOWL_BASE_RGBA = "0.95 0.93 0.88 1"
+# Where the bowls of a nominal layout stand (x, y), and the least distance between their centres.
+BOWL_REGION_LOW, BOWL_REGION_HIGH = np.array([0.40, -0.27]), np.array([0.66, 0.27])
+BOWL_MIN_GAP = 2 * BOWL_RIM_RADIUS + 0.03
 PARKED_POS = np.array([0.0, 0.0, -1.0])  # under the table: out of every camera's view
 # Finger joint target while holding the apple (each finger travels 0..0.04 m).
 FINGER_HOLD = APPLE_RADIUS - 0.002
