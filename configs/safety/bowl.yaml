@@ -30,6 +30,9 @@ recovery:
   # same success under anomalies (77 % pooled either way, on the paper_fixed_onset suite; README, "Going
   # on up the ladder"): off.
   recurrence_s: 0.0
+  # true: after ER1/ER2 clear, move to a start pose from the success model before handing back (safety-eval
+  # --hand_back_from_start=true). For policies that resume poorly where they were stopped (octo; README).
+  hand_back_from_start: false
   seed: 0
 state_key: observation.state
 frame_shape: [128, 128, 3]

@@ -68,6 +68,9 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     safety_preset: Path | None = None
     # Score every n-th frame while nothing is amiss (the preset's `detection_stride`, default 1).
     detection_stride: int | None = None
+    # After ER1/ER2 clear, return to a success-model start pose before handing back (the preset's
+    # `recovery.hand_back_from_start`, default false): for policies that resume poorly mid-task.
+    hand_back_from_start: bool | None = None
     # Write OUT/videos/eval_episode_N.mp4 for the first max_videos episodes.
     videos: bool = False
     max_videos: int = 10
@@ -290,6 +293,8 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
     layer_cfg.detection = cfg.safety
     if cfg.detection_stride is not None:
         layer_cfg = replace(layer_cfg, detection_stride=cfg.detection_stride)  # re-validates
+    if cfg.hand_back_from_start is not None:
+        layer_cfg = replace(layer_cfg, recovery=replace(layer_cfg.recovery, hand_back_from_start=cfg.hand_back_from_start))
     success_model = None
     if cfg.safety and detector is None:
         from safety_layer.detector import load_detector

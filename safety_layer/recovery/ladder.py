@@ -56,6 +56,12 @@ class RecoveryConfig:
     # last stage moved away from): the ladder goes on from the stage after the one that cleared it
     # instead of starting again at ER1. 0 starts every alarm at ER1.
     recurrence_s: float = 0.0
+    # When ER1 or ER2 clears the anomaly, first move to a start pose drawn from the success model (as ER3
+    # does), then hand back with the policy reset. For policies that resume poorly from where they were
+    # stopped: octo succeeded in 14 of 33 paper-suite episodes handed back in place after ER1/ER2, and
+    # in 61 of 72 that went through an ER3 reset (ACT: 39/46 and 87/93). An alarm at the start pose
+    # escalates as if the stage had not cleared. Needs a success model.
+    hand_back_from_start: bool = False
     seed: int = 0
 
 
@@ -90,6 +96,9 @@ class RecoveryLadder:
                 "ER3 needs a success model: pass --success_model.path=DIR (fit one with "
                 "`safety-fit-success-model`) or set recovery.max_resets=0 to disable ER3"
             )
+        if config.hand_back_from_start and success_model is None:
+            raise ValueError("recovery.hand_back_from_start needs a success model to draw start poses from: pass "
+                             "--success_model.path=DIR or set recovery.hand_back_from_start=false")
         self.config, self.layout, self.success_model = config, layout, success_model
         self.workspace_low = np.asarray(layout.workspace_low, dtype=np.float64)
         self.workspace_high = np.asarray(layout.workspace_high, dtype=np.float64)
@@ -115,6 +124,7 @@ class RecoveryLadder:
         self._target: np.ndarray | None = None
         self._move_steps_left = 0
         self._hold_steps_left = 0
+        self._returning = False  # the stage cleared; moving to a start pose before handing back
 
     @property
     def active(self) -> bool:
@@ -124,7 +134,7 @@ class RecoveryLadder:
         return max(1, round(seconds * self.layout.fps))
 
     def _start(self, stage: Stage, ee_pos: np.ndarray) -> str:
-        self.stage = stage
+        self.stage, self._returning = stage, False
         self.attempts[stage] += 1
         if stage == Stage.GIVE_UP:
             self._target, self._move_steps_left = None, 0
@@ -140,12 +150,20 @@ class RecoveryLadder:
             detail = f"offset {np.round(target - ee_pos, 4).tolist()} m"
         else:
             self.resets_used += 1
-            target = self.success_model.sample(1, self.rng, self.workspace_low, self.workspace_high)[0]
-            detail = f"reset {self.resets_used}/{self.config.max_resets} to {np.round(target, 3).tolist()}"
+            target = self._move_to_start_pose()
+            return f"ER3: move reset {self.resets_used}/{self.config.max_resets} to {np.round(target, 3).tolist()}"
+        self._move_to(target)
+        return f"{stage.name}: move {detail}"
+
+    def _move_to(self, target: np.ndarray) -> None:
         self._target = target
         self._move_steps_left = self._steps(self.config.move_timeout_s)
         self._hold_steps_left = self._steps(self.config.settle_s)
-        return f"{stage.name}: move {detail}"
+
+    def _move_to_start_pose(self) -> np.ndarray:
+        target = self.success_model.sample(1, self.rng, self.workspace_low, self.workspace_high)[0]
+        self._move_to(target)
+        return target
 
     def _motion(self, ee_pos: np.ndarray) -> np.ndarray:
         """One bounded relative step toward the target, or zero once it is reached or timed out."""
@@ -186,6 +204,12 @@ class RecoveryLadder:
         # The stage has finished: judge it on the current alarm.
         finished = self.stage
         reset_policy = finished == Stage.ER3
+        if not alarm and self.config.hand_back_from_start and finished != Stage.ER3 and not self._returning:
+            self._returning = True
+            target = self._move_to_start_pose()
+            return LadderDecision(self.stage, self._motion(ee_pos),
+                                  f"{finished.name} cleared the anomaly: move to start pose "
+                                  f"{np.round(target, 3).tolist()} before handing back")
         if not alarm:
             self.cleared[finished] += 1
             self._hand_back(finished)

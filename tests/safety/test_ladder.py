@@ -154,3 +154,32 @@ def test_an_episode_seed_makes_the_recovery_draws_independent_of_earlier_episode
     episode(ladder, seed=3)
     assert np.array_equal(episode(ladder, seed=7), fresh)
     assert not np.allclose(episode(ladder, seed=8), fresh)
+
+
+def test_hand_back_from_start_returns_to_a_start_pose_before_handing_back(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=0.5, settle_s=0.3, hand_back_from_start=True)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    decisions, trajectory = _run(ladder, [True] * 3 + [False] * 60)
+    stages = [d.stage for d in decisions]
+    back = stages.index(Stage.NONE)  # the first step in the policy's hands
+    assert set(stages[:back]) == {Stage.ER1} and decisions[back].reset_policy
+    assert sum("move to start pose" in d.event for d in decisions[:back]) == 1
+    # It handed back at the drawn pose (inside the box of the poses the model was fit on), not at START.
+    assert np.all(trajectory[back] >= success_model.support_low - cfg.position_tolerance)
+    assert np.all(trajectory[back] <= success_model.support_high + cfg.position_tolerance)
+    assert np.linalg.norm(trajectory[back] - START) > 0.05
+    assert ladder.cleared[Stage.ER1] == 1 and ladder.attempts[Stage.ER3] == 0 and ladder.resets_used == 0
+
+
+def test_hand_back_from_start_escalates_when_the_alarm_is_back_at_the_start_pose(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=0.5, settle_s=0.3, hand_back_from_start=True)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    decisions, _ = _run(ladder, [True] * 3 + [False] * 6 + [True] * 20)  # clear at ER1's end, back on the way
+    events = [d.event for d in decisions if d.event]
+    assert "move to start pose" in events[1] and events[2].startswith("ER1 did not clear the anomaly -> ER2")
+    assert ladder.cleared[Stage.ER1] == 0
+
+
+def test_hand_back_from_start_needs_a_success_model(layout):
+    with pytest.raises(ValueError, match="hand_back_from_start"):
+        RecoveryLadder(RecoveryConfig(max_resets=0, hand_back_from_start=True), layout, None)
