@@ -8,6 +8,8 @@
 # N_ROLLOUTS (nominal policy rollouts recorded for the success model and the detector, default N_EPISODES),
 # TRAIN_DETECTOR=1 to first train DETECTOR (configs/detector/cpu-small.yaml) on datasets/bowl_expert plus
 # those rollouts, which also calibrate its threshold (DETECTOR_ARGS: extra safety-train-detector flags).
+# LAYER_ARGS: extra safety-eval flags for the two conditions with the layer (e.g. "--hand_back_from_start=true",
+# which the README's octo rows use).
 # SEEDS: the seed sets of Table IV, one column each (default 200000; the README's table: 200000 300000 400000),
 # written to $OUT/seed_S/{nominal,paper_without,paper_with,nominal_with} and $OUT/seed_S/tables.md.
 set -euo pipefail
@@ -19,6 +21,7 @@ OUT=${OUT:-outputs/safety_eval}
 N_ROLLOUTS=${N_ROLLOUTS:-$N}
 read -r -a env_args <<< "${ENV_ARGS:-}"
 read -r -a detector_args <<< "${DETECTOR_ARGS:-}"
+read -r -a layer_args <<< "${LAYER_ARGS:-}"
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
 mkdir -p "$OUT"
 
@@ -51,7 +54,7 @@ for seed in ${SEEDS:-200000}; do
     mkdir -p "$dir"
     common=(--policy.path="$CKPT" --env.type=bowl "${env_args[@]}" --eval.n_episodes="$N" --seed="$seed")
     with_layer=(--safety=true --detector.path="$DET" --detector.threshold=conformal
-                --success_model.path="$OUT/success_model")
+                --success_model.path="$OUT/success_model" "${layer_args[@]}")
     uv run safety-eval "${common[@]}" --safety=false --output_dir="$dir/nominal" > "$dir/nominal.log" 2>&1 &
     uv run safety-eval "${common[@]}" --safety=false --anomalies=paper --output_dir="$dir/paper_without" \
         > "$dir/paper_without.log" 2>&1
