@@ -176,7 +176,8 @@ def test_a_bowl_moved_or_put_back_elsewhere_ends_where_a_nominal_layout_could_pu
     env = make_bowl_env(anomalies=[{**spec, "at_start": 1.0}])
     for seed in range(12):
         env.reset(seed=seed)
-        before = env._scene_context().body_pos(env._scene_context().target_bowl).copy()
+        ctx = env._scene_context()
+        before = ctx.body_pos(ctx.target_bowl).copy()
         for _ in range(4):
             env.step(HOLD)
         ctx = env._scene_context()
