@@ -27,7 +27,8 @@ from safety_layer.recovery.success_model import SuccessModel
 @runtime_checkable
 class AnomalyScorer(Protocol):
     """The detector interface the layer relies on (`safety_layer.detector.AnomalyDetector` and
-    `MultiCameraDetector` fit it)."""
+    `MultiCameraDetector` fit it). A scorer may also have `start_threshold` (float or None), the level
+    of the layer's start check; one without it is judged by `threshold` alone."""
 
     camera_keys: tuple[str, ...]
     threshold: float
@@ -77,6 +78,12 @@ class SafetyLayerConfig:
     # threshold on, so a score that hovers just under the alarm level (a bowl still missing, seen from
     # the held pose) does not hand control back early. 1.0 uses the same threshold both ways.
     clear_threshold_fraction: float = 1.0
+    # Start check: until the policy first drives the arm, each frame is judged alone against the
+    # detector's `start_threshold` (calibrated on held-out nominal episodes' first frames) instead of the
+    # debounced all-frames threshold. A robot standing at its start pose sees far less nominal variation
+    # than one in motion, so the all-frames level is lax there: a bowl turned over before the episode
+    # began scored under it. No effect with a detector that stores no start level.
+    start_check: bool = True
 
     def __post_init__(self):
         if self.detection_stride < 1:
@@ -145,6 +152,14 @@ class SafetyMonitor:
             self.detector.reset()
         self.records = []
         self._pending = None
+        self._starting = True  # until the policy first drives the arm (the start check's phase)
+
+    @property
+    def start_level(self) -> float | None:
+        """The start check's level, or None when it is off or the detector stores none."""
+        if self.ladder is None or not self.config.start_check:
+            return None
+        return getattr(self.detector, "start_threshold", None)
 
     @property
     def budget_spent(self) -> bool:
@@ -166,10 +181,12 @@ class SafetyMonitor:
             self._check_batch(observation)
             record.layer_s = time.perf_counter() - start
             return True
-        # The level this frame is judged against: the alarm threshold, or the lower clearing level while
-        # the ladder recovers (logged as the threshold, so the timeline shows why it kept recovering).
-        record.threshold = float(self.detector.threshold) * (
-            1.0 if self.ladder.stage == Stage.NONE else self.config.clear_threshold_fraction)
+        # The level this frame is judged against: the alarm threshold (the start level before the policy
+        # has driven), or the lower clearing level while the ladder recovers (logged as the threshold, so
+        # the timeline shows why it kept recovering).
+        start_level = self.start_level if self._starting else None
+        level = float(self.detector.threshold) if start_level is None else start_level
+        record.threshold = level * (1.0 if self.ladder.stage == Stage.NONE else self.config.clear_threshold_fraction)
         ee_pos, problem = self._read_ee_pos(observation)
         scored = problem is None and self.scores_frame(step)
         if scored:
@@ -183,10 +200,19 @@ class SafetyMonitor:
             record.layer_s = time.perf_counter() - start
             return False
         # A skipped frame cannot raise the alarm: skipping needs an idle ladder and a window with no hit.
-        record.anomaly = self.debouncer.update(record.score >= record.threshold) if scored else False
+        # The start check judges each frame alone, as its level was calibrated on single first frames.
+        hit = bool(scored and record.score >= record.threshold)
+        if start_level is not None:
+            record.anomaly = hit
+        else:
+            record.anomaly = self.debouncer.update(hit) if scored else False
         decision = self.ladder.step(ee_pos, record.anomaly)
         record.stage, record.stage_name = int(decision.stage), decision.stage.name
         record.event = decision.event
+        if start_level is not None and decision.event.startswith("anomaly"):
+            record.event = f"start check (level {start_level:.3f}): {decision.event}"
+        if decision.translation is None:
+            self._starting = False  # the policy drives from this step on
         if decision.reset_policy and self.on_policy_reset is not None:
             self.on_policy_reset()
         self._ladder_translation = decision.translation

@@ -71,6 +71,9 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # After ER1/ER2 clear, return to a success-model start pose before handing back (the preset's
     # `recovery.hand_back_from_start`, default false): for policies that resume poorly mid-task.
     hand_back_from_start: bool | None = None
+    # Judge the frames before the policy first drives against the detector's `start` level (the preset's
+    # `start_check`, default true; no effect with a detector that stores none).
+    start_check: bool | None = None
     # Write OUT/videos/eval_episode_N.mp4 for the first max_videos episodes.
     videos: bool = False
     max_videos: int = 10
@@ -295,6 +298,8 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         layer_cfg = replace(layer_cfg, detection_stride=cfg.detection_stride)  # re-validates
     if cfg.hand_back_from_start is not None:
         layer_cfg = replace(layer_cfg, recovery=replace(layer_cfg.recovery, hand_back_from_start=cfg.hand_back_from_start))
+    if cfg.start_check is not None:
+        layer_cfg = replace(layer_cfg, start_check=cfg.start_check)
     success_model = None
     if cfg.safety and detector is None:
         from safety_layer.detector import load_detector

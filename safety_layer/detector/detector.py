@@ -40,6 +40,12 @@ def operating_point(threshold_info: dict, method: str | float) -> tuple[float, d
     return float(chosen["value"]), {**chosen, "candidates": candidates}
 
 
+def start_threshold_of(threshold_info: dict) -> float | None:
+    """The stored `start` operating point (for the safety layer's start check), or None."""
+    start = threshold_info.get("candidates", {}).get("start")
+    return None if start is None else float(start["value"])
+
+
 class _FeaturePass(torch.nn.Module):
     def __init__(self, trunk: ResNetTrunk):
         super().__init__()
@@ -124,6 +130,11 @@ class AnomalyDetector:
         or to a given score (a number, e.g. read off the report's score histogram), so a deployment can trade
         recall for false alarms without retraining."""
         self.threshold, self.threshold_info = operating_point(self.threshold_info, method)
+
+    @property
+    def start_threshold(self) -> float | None:
+        """The level an episode's first frames are judged against (`start_conformal_threshold`), if stored."""
+        return start_threshold_of(self.threshold_info)
 
     @property
     def camera_keys(self) -> tuple[str, ...]:

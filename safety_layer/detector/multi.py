@@ -18,7 +18,13 @@ import numpy as np
 import torch
 
 from safety_layer.detector.debounce import NofMDebounce
-from safety_layer.detector.detector import CONFIG_FILE, MULTI_CAMERA_FILE, AnomalyDetector, operating_point
+from safety_layer.detector.detector import (
+    CONFIG_FILE,
+    MULTI_CAMERA_FILE,
+    AnomalyDetector,
+    operating_point,
+    start_threshold_of,
+)
 from safety_layer.detector.motion import MotionDetector
 
 FORMAT_VERSION = 1
@@ -101,6 +107,11 @@ class MultiCameraDetector:
 
     def make_debouncer(self) -> NofMDebounce:
         return NofMDebounce(self.debounce_n, self.debounce_m)
+
+    @property
+    def start_threshold(self) -> float | None:
+        """The combined score's `start` operating point, if stored."""
+        return start_threshold_of(self.threshold_info)
 
     def save_pretrained(self, directory: str | Path) -> Path:
         directory = Path(directory)

@@ -120,6 +120,14 @@ def write_report(report: dict, out: Path, config: dict) -> None:
     lines += ["", "Threshold candidates:", ""]
     for name, cand in metrics["candidates"].items():
         lines.append(f"- `{name}`: {cand['value']:.4g} {cand['params']} {cand['stats']}")
+    if "start_check" in metrics:
+        start = metrics["start_check"]
+        lines += ["", f"Start check (the `start` candidate, judged on each episode's first frame): false-alarm rate "
+                  f"{start['calibration_false_alarm_rate']:.3f} on {start['calibration_episodes']} calibration episodes"
+                  + ("." if "test_first_frames" not in start else "; on the test episodes' first frames:"), ""]
+        if "test_first_frames" in start:
+            lines += _table({"first frames": start["test_first_frames"]},
+                            ["n_frames", "n_anomalous", "precision", "recall", "false_positive_rate"])
     if "test_by_candidate" in metrics:
         lines += ["", "Every candidate on the held-out frames (TNR on the nominal calibration rollouts):", ""]
         rows = {}

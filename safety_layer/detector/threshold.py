@@ -120,3 +120,35 @@ def rollout_conformal_threshold(nominal_scores, episode_index, rollout_false_ala
                 "debounce_n": n, "debounce_m": m},
         stats={"empirical_rollout_false_alarm_rate": float((peaks >= value).mean())},
     )
+
+
+def start_conformal_threshold(nominal_scores, episode_index, frame_index, start_false_alarm_rate: float) -> ThresholdResult:
+    """Split-conformal threshold over the first frame of each held-out nominal episode (the `start`
+    operating point, for the safety layer's start check).
+
+    At an episode's start the robot stands still at a start pose, so its nominal views vary far less
+    than frames in motion do, and the all-frames threshold is needlessly lax there: group-conditional
+    (Mondrian) calibration gives the start its own quantile. One frame per episode keeps the scores
+    exchangeable; the rate is the share of nominal episodes whose start check fires.
+    """
+    if not 0.0 < start_false_alarm_rate < 1.0:
+        raise ValueError(f"start_false_alarm_rate must be in (0, 1), got {start_false_alarm_rate}")
+    scores = _as_scores(nominal_scores)
+    episode_index, frame_index = np.asarray(episode_index).ravel(), np.asarray(frame_index).ravel()
+    if not episode_index.shape == frame_index.shape == scores.shape:
+        raise ValueError(f"{episode_index.size} episode ids and {frame_index.size} frame indices for {scores.size} scores")
+    firsts = np.sort(scores[frame_index == 0])
+    e = firsts.size
+    if e < len(np.unique(episode_index)):
+        raise ValueError("some calibration episodes have no frame 0; the start check is calibrated on first frames")
+    rank = math.ceil((e + 1) * (1.0 - start_false_alarm_rate))
+    if rank > e:
+        raise ValueError(f"{e} calibration episodes cannot certify a start false-alarm rate of "
+                         f"{start_false_alarm_rate}: need at least {math.ceil(1 / start_false_alarm_rate) - 1}")
+    value = float(np.nextafter(firsts[rank - 1], np.inf))
+    return ThresholdResult(
+        value=value,
+        method="conformal_start",
+        params={"start_false_alarm_rate": start_false_alarm_rate, "n_episodes": int(e), "rank": int(rank)},
+        stats={"empirical_start_false_alarm_rate": float((firsts >= value).mean())},
+    )

@@ -34,6 +34,7 @@ from safety_layer.detector.threshold import (
     conformal_threshold,
     max_f1_threshold,
     rollout_conformal_threshold,
+    start_conformal_threshold,
 )
 
 log = logging.getLogger(__name__)
@@ -79,6 +80,10 @@ class ThresholdConfig:
     # Per-episode rate for the `conformal_rollout` candidate: the share of held-out nominal episodes in
     # which the debounced alarm may fire. Needs >= 1/rate - 1 calibration episodes; None skips it.
     rollout_false_alarm_rate: float | None = 0.05
+    # Per-episode rate for the `start` candidate: a quantile of the held-out nominal episodes' first
+    # frames, which the safety layer's start check judges the episode's first frames against (the robot
+    # still at its start pose). Needs >= 1/rate - 1 calibration episodes; None skips it.
+    start_false_alarm_rate: float | None = 0.05
     # Fraction of nominal episodes held out of the bank for conformal calibration and nominal TNR: of
     # `rollouts` when given, else of `dataset`.
     calibration_fraction: float = 0.2
@@ -173,6 +178,10 @@ def choose_threshold(cfg: ThresholdConfig, calibration: FrameSet | None, calibra
         if rate is not None and len(calibration.episodes) >= math.ceil(1 / rate) - 1:
             candidates["conformal_rollout"] = rollout_conformal_threshold(
                 calibration_scores, calibration.episode_index, rate, cfg.debounce_n, cfg.debounce_m)
+        rate = cfg.start_false_alarm_rate
+        if rate is not None and len(calibration.episodes) >= math.ceil(1 / rate) - 1:
+            candidates["start"] = start_conformal_threshold(
+                calibration_scores, calibration.episode_index, calibration.frame_index, rate)
     if fit is not None and fit.anomaly.any():
         candidates["max_f1"] = max_f1_threshold(fit.anomaly, fit_scores)
     method = cfg.method
@@ -243,6 +252,11 @@ def evaluate_scores(det, scores: dict, cfg: ThresholdConfig, calibration, val_fi
     det.threshold_info = {"method": chosen.method, "params": chosen.params, "stats": chosen.stats,
                           "candidates": {k: v.to_dict() for k, v in candidates.items()}}
     result = {"threshold": chosen.to_dict(), "candidates": {k: v.to_dict() for k, v in candidates.items()}}
+    # `start` judges first frames only (the layer's start check), so it is reported on first frames.
+    frame_candidates = {k: v for k, v in candidates.items() if k != "start"}
+    if "start" in candidates:
+        result["start_check"] = start_check_metrics(candidates["start"].value, calibration, scores["calibration"],
+                                                    val_test, scores["val_test"])
     if val_test is not None:
         # Every candidate's operating point on the same held-out frames, so the choice can be judged.
         result["test_by_candidate"] = {
@@ -252,7 +266,7 @@ def evaluate_scores(det, scores: dict, cfg: ThresholdConfig, calibration, val_fi
                                                cand.value, n, m),
                    "nominal_rollouts": None if calibration is None else rollout_metrics(
                        calibration.episode_index, None, scores["calibration"], cand.value, n, m)}
-            for name, cand in candidates.items()
+            for name, cand in frame_candidates.items()
         }
     if val_test is not None:
         result["test_frames"] = frame_metrics(val_test.anomaly, scores["val_test"], chosen.value)
@@ -268,6 +282,19 @@ def evaluate_scores(det, scores: dict, cfg: ThresholdConfig, calibration, val_fi
         result["calibration_rollouts"] = rollout_metrics(
             calibration.episode_index, None, scores["calibration"], chosen.value, n, m)
     return {"metrics": result, "scores": scores}
+
+
+def start_check_metrics(threshold: float, calibration: FrameSet, calibration_scores, val_test: FrameSet | None,
+                        test_scores) -> dict:
+    """The start check on episodes' first frames: its false-alarm rate on the calibration episodes and,
+    with a labelled test set, precision / recall on the test episodes' first frames."""
+    first = calibration.frame_index == 0
+    out = {"threshold": threshold, "calibration_episodes": int(first.sum()),
+           "calibration_false_alarm_rate": float((calibration_scores[first] >= threshold).mean())}
+    if val_test is not None:
+        first = val_test.frame_index == 0
+        out["test_first_frames"] = frame_metrics(val_test.anomaly[first], test_scores[first], threshold)
+    return out
 
 
 def single_frame_fps(det: AnomalyDetector, frame: np.ndarray, repeats: int = 30) -> float:

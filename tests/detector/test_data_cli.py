@@ -130,6 +130,8 @@ def test_rollouts_join_the_bank_and_calibrate_the_threshold(synth_video_datasets
     assert len(splits["bank_episodes"]) == 3 and {0, 1} < set(splits["bank_episodes"])
     assert len(splits["calibration_episodes"]) == 1 and report["timings"]["bank_frames"] == 3 * 16
     assert report["metrics"]["calibration_frames"]["n_frames"] == 16
+    # One calibration episode cannot certify the default 5 % start rate: no start level is stored.
+    assert "start" not in report["metrics"]["candidates"] and load_detector(tmp_path / "det").start_threshold is None
 
 
 def test_frameset_keeps_successful_episodes_and_concatenates_with_renumbered_episodes():
@@ -157,7 +159,7 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         f"--motion.camera_key={wrist}", "--motion.lag=2",
         "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
-        "--threshold.false_alarm_rate=0.25", "--progress=false",
+        "--threshold.false_alarm_rate=0.25", "--threshold.start_false_alarm_rate=0.5", "--progress=false",
     ])
     out = run(cfg)
     det = load_detector(out)
@@ -181,6 +183,11 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         assert det.normalizers[key] == pytest.approx(member["metrics"]["candidates"]["conformal"]["value"])
         assert member["splits"] == report["splits"]
     assert det.threshold == pytest.approx(report["metrics"]["threshold"]["value"])
+    # The start level is a quantile of the combined score over the calibration episodes' first frames only.
+    start = report["metrics"]["candidates"]["start"]
+    assert det.start_threshold == pytest.approx(start["value"]) and start["method"] == "conformal_start"
+    assert start["params"]["n_episodes"] == len(report["splits"]["calibration_episodes"])
+    assert "start" not in report["metrics"]["test_by_candidate"] and "Start check" in (out / "report.md").read_text()
     assert report["metrics"]["test_frames"]["n_frames"] == members[wrist]["metrics"]["test_frames"]["n_frames"]
     assert "without_finetuning" in report and "fine-tuned" in (out / "report.md").read_text()
     views = {k: load_frames("local/val", val, k, progress=False).frames[:6] for k in det.camera_keys}

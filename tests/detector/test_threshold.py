@@ -8,6 +8,7 @@ from safety_layer.detector.threshold import (
     debounced_peaks,
     max_f1_threshold,
     rollout_conformal_threshold,
+    start_conformal_threshold,
 )
 
 
@@ -100,3 +101,29 @@ def test_rollout_conformal_threshold_refuses_rates_the_episodes_cannot_certify()
     scores, episodes = correlated_episodes(np.random.default_rng(2), 10)
     with pytest.raises(ValueError, match="10 calibration episodes cannot certify"):
         rollout_conformal_threshold(scores, episodes, 0.05, n=2, m=3)
+
+
+def still_starts_then_motion(rng, n_episodes, length=20):
+    """Per episode a still first frame (low, tight scores), then frames in motion (higher, wider)."""
+    scores = np.concatenate([np.r_[rng.normal(1.0, 0.05), rng.normal(2.0, 0.5, length - 1)] for _ in range(n_episodes)])
+    return scores, np.repeat(np.arange(n_episodes), length), np.tile(np.arange(length), n_episodes)
+
+
+@pytest.mark.parametrize("rate", [0.05, 0.1])
+def test_start_threshold_bounds_the_share_of_nominal_episodes_whose_first_frame_alarms(rate):
+    rng = np.random.default_rng(3)
+    result = start_conformal_threshold(*still_starts_then_motion(rng, 400), rate)
+    fresh, _, frame_index = still_starts_then_motion(rng, 4000)
+    assert rate - 0.02 <= np.mean(fresh[frame_index == 0] >= result.value) <= rate + 0.02
+    # Calibrated on first frames only: far below the all-frames quantile at the same rate, which the
+    # frames in motion set and which would let nearly every anomalous start through.
+    assert result.value < 1.2 < conformal_threshold(fresh, rate).value
+    assert result.method == "conformal_start" and result.params["n_episodes"] == 400
+
+
+def test_start_threshold_refuses_too_few_episodes_and_episodes_without_a_first_frame():
+    scores, episodes, frames = still_starts_then_motion(np.random.default_rng(4), 10)
+    with pytest.raises(ValueError, match="10 calibration episodes cannot certify a start false-alarm rate"):
+        start_conformal_threshold(scores, episodes, frames, 0.05)
+    with pytest.raises(ValueError, match="have no frame 0"):
+        start_conformal_threshold(scores[1:], episodes[1:], frames[1:], 0.2)

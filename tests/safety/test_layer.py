@@ -267,6 +267,39 @@ def test_while_recovering_a_score_under_the_threshold_but_over_the_clearing_leve
         SafetyLayerConfig(layout=LAYOUT, clear_threshold_fraction=0.0)
 
 
+def start_checked(scores, start_threshold=0.5):
+    scorer = SequenceScorer(scores, threshold=0.9)
+    scorer.start_threshold = start_threshold
+    return scorer
+
+
+def test_start_check_judges_each_frame_before_the_policy_drives_alone_against_the_start_level(obs):
+    # Start level 0.5, threshold 0.9: the first frame (0.7) alarms on its own, ER1 holds (1 s), its last
+    # frame (0.4) is judged against the start level and clears it; from the hand-back on 0.7 is nominal.
+    layer = make_layer(start_checked([0.7] * 11 + [0.4] + [0.7] * 10))
+    layer.reset()
+    for _ in range(22):
+        layer.select_action(dict(obs))
+    records = layer.records
+    assert [r.stage_name for r in records] == ["ER1"] * 11 + ["NONE"] * 11
+    assert records[0].anomaly and records[0].event.startswith("start check (level 0.500): anomaly -> ER1")
+    assert [r.threshold for r in (records[0], records[11], records[12])] == [0.5, 0.5, 0.9]
+    assert records[11].policy_action is not None and not any(r.anomaly for r in records[11:])
+
+
+@pytest.mark.parametrize("start_check", [True, False])
+def test_the_start_check_ends_when_the_policy_first_drives_and_comes_back_with_the_next_episode(obs, start_check):
+    layer = make_layer(start_checked([0.3] + [0.7] * 5 + [0.7] * 3), start_check=start_check)
+    layer.reset()
+    for _ in range(6):
+        layer.select_action(dict(obs))
+    assert all(r.stage_name == "NONE" and r.policy_action is not None for r in layer.records)
+    assert layer.records[0].threshold == (0.5 if start_check else 0.9) and layer.records[1].threshold == 0.9
+    layer.reset()
+    layer.select_action(dict(obs))  # a new episode's first frame, 0.7
+    assert layer.records[0].stage_name == ("ER1" if start_check else "NONE")
+
+
 def test_detection_stride_must_be_positive():
     with pytest.raises(ValueError, match="detection_stride must be >= 1"):
         SafetyLayerConfig(layout=LAYOUT, detection_stride=0)
