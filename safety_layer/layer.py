@@ -141,6 +141,7 @@ class SafetyMonitor:
         self.records: list[StepRecord] = []
         self._pending: StepRecord | None = None
         self._ladder_translation: np.ndarray | None = None
+        self._starting = True  # until the policy first drives the arm (the start check's phase)
 
     def reset(self, gripper_prefill: float | None = None, episode_seed: int | None = None) -> None:
         """Starts a new episode (the ladder's per-stage counters keep accumulating); `episode_seed` seeds
@@ -152,7 +153,7 @@ class SafetyMonitor:
             self.detector.reset()
         self.records = []
         self._pending = None
-        self._starting = True  # until the policy first drives the arm (the start check's phase)
+        self._starting = True
 
     @property
     def start_level(self) -> float | None:
