@@ -24,6 +24,10 @@ from safety_layer.recovery.ladder import RecoveryConfig, RecoveryLadder, RobotLa
 from safety_layer.recovery.success_model import SuccessModel
 
 
+# How a step's event begins when the start check raised the alarm.
+START_CHECK_EVENT = "start check"
+
+
 @runtime_checkable
 class AnomalyScorer(Protocol):
     """The detector interface the layer relies on (`safety_layer.detector.AnomalyDetector` and
@@ -211,7 +215,7 @@ class SafetyMonitor:
         record.stage, record.stage_name = int(decision.stage), decision.stage.name
         record.event = decision.event
         if start_level is not None and decision.event.startswith("anomaly"):
-            record.event = f"start check (level {start_level:.3f}): {decision.event}"
+            record.event = f"{START_CHECK_EVENT} (level {start_level:.3f}): {decision.event}"
         if decision.translation is None:
             self._starting = False  # the policy drives from this step on
         if decision.reset_policy and self.on_policy_reset is not None:

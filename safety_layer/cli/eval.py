@@ -32,7 +32,7 @@ from lerobot.utils.io_utils import write_video
 from lerobot.utils.random_utils import set_seed
 from tqdm import trange
 
-from safety_layer.layer import AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
+from safety_layer.layer import START_CHECK_EVENT, AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
 from safety_layer.recovery.ladder import RECOVERY_STAGES, Stage
 from safety_layer.recovery.success_model import SuccessModel
 from safety_layer.rerun_log import EpisodeRecorder
@@ -181,6 +181,7 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
         "anomaly_types": sorted(types), "gt_anomalous": onset is not None, "gt_onset_step": onset,
         "first_alarm_step": first_alarm, "detection_delay_steps": delay,
+        "start_check_alarm": any(r.event.startswith(START_CHECK_EVENT) for r in records),
         # An anomaly that starts after the gripper first opened came too late for any recovery: the
         # object was let go on a frame that showed nothing wrong.
         "first_release_step": first_release,

@@ -104,6 +104,21 @@ def test_eval_detection_stride_flag_overrides_the_preset(monkeypatch, tmp_path):
         run_cli(monkeypatch, tmp_path / "zero", "--safety=true", "--detection_stride=0", detector=scorer)
 
 
+@pytest.mark.parametrize("start_check", ["true", "false"])
+def test_eval_start_check_flag_judges_the_first_frame_against_the_detectors_start_level(
+        monkeypatch, tmp_path, start_check):
+    scorer = BrightnessScorer(threshold=0.9)
+    scorer.start_threshold = 0.0  # every first frame is over it: the start check must fire when on
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", f"--start_check={start_check}", detector=scorer)
+    episodes = info["per_episode"]
+    assert info["safety"]["layer_config"]["start_check"] is (start_check == "true")
+    if start_check == "true":
+        assert all(e["start_check_alarm"] and e["first_alarm_step"] == 0 for e in episodes)
+        assert info["safety"]["false_alarms_nominal_episodes"]["k"] == 2
+    else:
+        assert not any(e["start_check_alarm"] for e in episodes) and info["overall"]["pc_success"] == 100.0
+
+
 def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):
     info, _ = run_cli(monkeypatch, tmp_path, "--safety=false")
     assert info["overall"]["pc_success"] == 100.0
