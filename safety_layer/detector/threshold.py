@@ -27,6 +27,16 @@ def _as_scores(scores) -> np.ndarray:
     return scores
 
 
+def _conformal_quantile(sorted_scores: np.ndarray, rate: float, what: str) -> tuple[float, int]:
+    """(value, rank): the ceil((n+1)(1-rate))-th smallest of n exchangeable nominal scores, nudged just
+    above it so the `>=` rule flags only strictly larger ones; `what` names the n scores and the rate."""
+    n = sorted_scores.size
+    rank = math.ceil((n + 1) * (1.0 - rate))
+    if rank > n:
+        raise ValueError(f"{n} {what} of {rate}: need at least {math.ceil(1 / rate) - 1}")
+    return float(np.nextafter(sorted_scores[rank - 1], np.inf)), rank
+
+
 def max_f1_threshold(labels, scores) -> ThresholdResult:
     """The score threshold with the highest frame F1 on labelled frames (the paper's rule).
 
@@ -64,13 +74,7 @@ def conformal_threshold(nominal_scores, false_alarm_rate: float) -> ThresholdRes
     if not 0.0 < false_alarm_rate < 1.0:
         raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
     n = scores.size
-    rank = math.ceil((n + 1) * (1.0 - false_alarm_rate))
-    if rank > n:
-        raise ValueError(
-            f"{n} calibration frames cannot certify a false-alarm rate of {false_alarm_rate}: "
-            f"need at least {math.ceil(1 / false_alarm_rate) - 1}"
-        )
-    value = float(np.nextafter(scores[rank - 1], np.inf))
+    value, rank = _conformal_quantile(scores, false_alarm_rate, "calibration frames cannot certify a false-alarm rate")
     return ThresholdResult(
         value=value,
         method="conformal",
@@ -108,11 +112,8 @@ def rollout_conformal_threshold(nominal_scores, episode_index, rollout_false_ala
         raise ValueError(f"rollout_false_alarm_rate must be in (0, 1), got {rollout_false_alarm_rate}")
     peaks = np.sort(debounced_peaks(nominal_scores, episode_index, n, m))
     e = peaks.size
-    rank = math.ceil((e + 1) * (1.0 - rollout_false_alarm_rate))
-    if rank > e:
-        raise ValueError(f"{e} calibration episodes cannot certify a per-episode false-alarm rate of "
-                         f"{rollout_false_alarm_rate}: need at least {math.ceil(1 / rollout_false_alarm_rate) - 1}")
-    value = float(np.nextafter(peaks[rank - 1], np.inf))
+    value, rank = _conformal_quantile(peaks, rollout_false_alarm_rate,
+                                      "calibration episodes cannot certify a per-episode false-alarm rate")
     return ThresholdResult(
         value=value,
         method="conformal_rollout",
@@ -141,11 +142,8 @@ def start_conformal_threshold(nominal_scores, episode_index, frame_index, start_
     e = firsts.size
     if e < len(np.unique(episode_index)):
         raise ValueError("some calibration episodes have no frame 0; the start check is calibrated on first frames")
-    rank = math.ceil((e + 1) * (1.0 - start_false_alarm_rate))
-    if rank > e:
-        raise ValueError(f"{e} calibration episodes cannot certify a start false-alarm rate of "
-                         f"{start_false_alarm_rate}: need at least {math.ceil(1 / start_false_alarm_rate) - 1}")
-    value = float(np.nextafter(firsts[rank - 1], np.inf))
+    value, rank = _conformal_quantile(firsts, start_false_alarm_rate,
+                                      "calibration episodes cannot certify a start false-alarm rate")
     return ThresholdResult(
         value=value,
         method="conformal_start",
