@@ -246,6 +246,9 @@ def evaluate(det, cfg, calibration, val_fit, val_test) -> dict:
 
 def evaluate_scores(det, scores: dict, cfg: ThresholdConfig, calibration, val_fit, val_test) -> dict:
     """Picks `det`'s threshold from the splits' scores and computes the held-out metrics."""
+    # In float64, as the layer compares: against float32 scores a threshold just above one of them would
+    # round back onto it, and the metrics would count as alarms frames the layer lets pass.
+    scores = {k: None if v is None else np.asarray(v, dtype=np.float64) for k, v in scores.items()}
     chosen, candidates = choose_threshold(cfg, calibration, scores["calibration"], val_fit, scores["val_fit"])
     det.threshold = chosen.value
     n, m = cfg.debounce_n, cfg.debounce_m

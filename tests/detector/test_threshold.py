@@ -1,7 +1,11 @@
+import math
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from sklearn.metrics import precision_recall_curve
 
+from safety_layer.detector.data import FrameSet
 from safety_layer.detector.metrics import debounced_alarms
 from safety_layer.detector.threshold import (
     conformal_threshold,
@@ -10,6 +14,7 @@ from safety_layer.detector.threshold import (
     rollout_conformal_threshold,
     start_conformal_threshold,
 )
+from safety_layer.detector.train import ThresholdConfig, evaluate_scores
 
 
 def test_max_f1_picks_the_separating_score():
@@ -127,3 +132,18 @@ def test_start_threshold_refuses_too_few_episodes_and_episodes_without_a_first_f
         start_conformal_threshold(scores, episodes, frames, 0.05)
     with pytest.raises(ValueError, match="have no frame 0"):
         start_conformal_threshold(scores[1:], episodes[1:], frames[1:], 0.2)
+
+
+def test_reported_false_alarm_rates_apply_the_run_time_rule_to_float32_scores():
+    # Detectors score in float32 while the layer compares Python floats; a float32 comparison would round
+    # a threshold that sits just above a calibration score back onto it and count that score as an alarm.
+    n_episodes, length = 40, 10
+    scores = np.random.default_rng(5).random(n_episodes * length).astype(np.float32)
+    calibration = FrameSet(np.zeros((scores.size, 1, 1, 3), np.uint8), np.repeat(np.arange(n_episodes), length),
+                           np.tile(np.arange(length), n_episodes), None, None, [])
+    det = SimpleNamespace(threshold=math.nan, threshold_info={})
+    metrics = evaluate_scores(det, {"calibration": scores, "val_fit": None, "val_test": None},
+                              ThresholdConfig(method="conformal"), calibration, None, None)["metrics"]
+    conformal, start = metrics["candidates"]["conformal"], metrics["candidates"]["start"]
+    assert metrics["calibration_frames"]["false_alarm_rate"] == conformal["stats"]["empirical_false_alarm_rate"]
+    assert metrics["start_check"]["calibration_false_alarm_rate"] == start["stats"]["empirical_start_false_alarm_rate"]
