@@ -82,11 +82,13 @@ class SafetyLayerConfig:
     # threshold on, so a score that hovers just under the alarm level (a bowl still missing, seen from
     # the held pose) does not hand control back early. 1.0 uses the same threshold both ways.
     clear_threshold_fraction: float = 1.0
-    # Start check: until the policy first drives the arm, each frame is judged alone against the
-    # detector's `start_threshold` (calibrated on held-out nominal episodes' first frames) instead of the
-    # debounced all-frames threshold. A robot standing at its start pose sees far less nominal variation
-    # than one in motion, so the all-frames level is lax there: a bowl turned over before the episode
-    # began scored under it. No effect with a detector that stores no start level.
+    # Start check: an episode's first frame (before anything has moved) also raises the alarm on its own
+    # when it reaches the detector's `start_threshold`, calibrated on held-out nominal episodes' first
+    # frames. A robot standing at its start pose sees far less nominal variation than one in motion, so
+    # the all-frames level is lax there: a bowl turned over before the episode began scored under it.
+    # The ladder then judges its stages against the all-frames threshold as for any alarm: the start
+    # level cannot clear on a layout that is merely unusual, which no recovery changes. No effect with a
+    # detector that stores no start level.
     start_check: bool = True
 
     def __post_init__(self):
@@ -186,12 +188,13 @@ class SafetyMonitor:
             self._check_batch(observation)
             record.layer_s = time.perf_counter() - start
             return True
-        # The level this frame is judged against: the alarm threshold (the start level before the policy
-        # has driven), or the lower clearing level while the ladder recovers (logged as the threshold, so
-        # the timeline shows why it kept recovering).
-        start_level = self.start_level if self._starting else None
-        level = float(self.detector.threshold) if start_level is None else start_level
-        record.threshold = level * (1.0 if self.ladder.stage == Stage.NONE else self.config.clear_threshold_fraction)
+        # The level this frame is judged against (logged as the threshold, so the timeline shows why the
+        # layer acted): the start level while nothing has moved yet, else the alarm threshold, or the lower
+        # clearing level while the ladder recovers.
+        threshold = float(self.detector.threshold)
+        start_level = self.start_level if self._starting and self.ladder.stage == Stage.NONE else None
+        record.threshold = start_level if start_level is not None else threshold * (
+            1.0 if self.ladder.stage == Stage.NONE else self.config.clear_threshold_fraction)
         ee_pos, problem = self._read_ee_pos(observation)
         scored = problem is None and self.scores_frame(step)
         if scored:
@@ -205,12 +208,14 @@ class SafetyMonitor:
             record.layer_s = time.perf_counter() - start
             return False
         # A skipped frame cannot raise the alarm: skipping needs an idle ladder and a window with no hit.
-        # The start check judges each frame alone, as its level was calibrated on single first frames.
-        hit = bool(scored and record.score >= record.threshold)
-        if start_level is not None:
-            record.anomaly = hit
+        # The start check judges its frame alone (its level was calibrated on single first frames); the
+        # debounce window still takes the frame against the alarm threshold.
+        if scored:
+            level = threshold if start_level is not None else record.threshold
+            record.anomaly = self.debouncer.update(record.score >= level) or (
+                start_level is not None and record.score >= start_level)
         else:
-            record.anomaly = self.debouncer.update(hit) if scored else False
+            record.anomaly = False
         decision = self.ladder.step(ee_pos, record.anomaly)
         record.stage, record.stage_name = int(decision.stage), decision.stage.name
         record.event = decision.event

@@ -49,6 +49,6 @@ detection_stride: 1
 # 0.9 did not help octo's paper suite (65 % under anomalies either way, 85 % against 87 % nominal with
 # the layer; README, "Removed bowls"), so both directions use the same threshold.
 clear_threshold_fraction: 1.0
-# Start check: until the policy first drives, judge each frame alone against the detector's `start` level
-# (a quantile of held-out nominal episodes' first frames; safety-eval --start_check=false turns it off).
+# Start check: the first frame also raises the alarm alone when it reaches the detector's `start` level (a
+# quantile of held-out nominal episodes' first frames); safety-eval --start_check=false turns it off.
 start_check: true

@@ -71,8 +71,8 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # After ER1/ER2 clear, return to a success-model start pose before handing back (the preset's
     # `recovery.hand_back_from_start`, default false): for policies that resume poorly mid-task.
     hand_back_from_start: bool | None = None
-    # Judge the frames before the policy first drives against the detector's `start` level (the preset's
-    # `start_check`, default true; no effect with a detector that stores none).
+    # Let the first frame raise the alarm alone at the detector's `start` level (the preset's `start_check`,
+    # default true; no effect with a detector that stores none).
     start_check: bool | None = None
     # Write OUT/videos/eval_episode_N.mp4 for the first max_videos episodes.
     videos: bool = False

@@ -115,8 +115,10 @@ def test_eval_start_check_flag_judges_the_first_frame_against_the_detectors_star
     if start_check == "true":
         assert all(e["start_check_alarm"] and e["first_alarm_step"] == 0 for e in episodes)
         assert info["safety"]["false_alarms_nominal_episodes"]["k"] == 2
+        assert all(e["stages_run"] == ["ER1"] for e in episodes)  # cleared at the all-frames threshold
     else:
-        assert not any(e["start_check_alarm"] for e in episodes) and info["overall"]["pc_success"] == 100.0
+        assert not any(e["start_check_alarm"] for e in episodes)
+    assert info["overall"]["pc_success"] == 100.0
 
 
 def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):

@@ -273,18 +273,19 @@ def start_checked(scores, start_threshold=0.5):
     return scorer
 
 
-def test_start_check_judges_each_frame_before_the_policy_drives_alone_against_the_start_level(obs):
-    # Start level 0.5, threshold 0.9: the first frame (0.7) alarms on its own, ER1 holds (1 s), its last
-    # frame (0.4) is judged against the start level and clears it; from the hand-back on 0.7 is nominal.
-    layer = make_layer(start_checked([0.7] * 11 + [0.4] + [0.7] * 10))
+def test_the_start_check_raises_the_alarm_on_the_first_frame_and_the_ladder_clears_it_at_the_threshold(obs):
+    # Start level 0.5, threshold 0.9: the first frame (0.7) alarms on its own, without the debounce; ER1
+    # holds (1 s) and is judged against the all-frames threshold, which 0.7 is under, so it hands back:
+    # a layout that is merely unusual costs a pause, not the episode.
+    layer = make_layer(start_checked([0.7] * 22))
     layer.reset()
     for _ in range(22):
         layer.select_action(dict(obs))
     records = layer.records
     assert [r.stage_name for r in records] == ["ER1"] * 11 + ["NONE"] * 11
     assert records[0].anomaly and records[0].event.startswith("start check (level 0.500): anomaly -> ER1")
-    assert [r.threshold for r in (records[0], records[11], records[12])] == [0.5, 0.5, 0.9]
-    assert records[11].policy_action is not None and not any(r.anomaly for r in records[11:])
+    assert [r.threshold for r in (records[0], records[5], records[11])] == [0.5, 0.9, 0.9]
+    assert records[11].policy_action is not None and not any(r.anomaly for r in records[1:])
 
 
 @pytest.mark.parametrize("start_check", [True, False])
