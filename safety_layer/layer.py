@@ -191,10 +191,10 @@ class SafetyMonitor:
         # The level this frame is judged against (logged as the threshold, so the timeline shows why the
         # layer acted): the start level while nothing has moved yet, else the alarm threshold, or the lower
         # clearing level while the ladder recovers.
-        threshold = float(self.detector.threshold)
-        start_level = self.start_level if self._starting and self.ladder.stage == Stage.NONE else None
-        record.threshold = start_level if start_level is not None else threshold * (
+        alarm_level = float(self.detector.threshold) * (
             1.0 if self.ladder.stage == Stage.NONE else self.config.clear_threshold_fraction)
+        start_level = self.start_level if self._starting and self.ladder.stage == Stage.NONE else None
+        record.threshold = alarm_level if start_level is None else start_level
         ee_pos, problem = self._read_ee_pos(observation)
         scored = problem is None and self.scores_frame(step)
         if scored:
@@ -211,15 +211,14 @@ class SafetyMonitor:
         # The start check judges its frame alone (its level was calibrated on single first frames); the
         # debounce window still takes the frame against the alarm threshold.
         if scored:
-            level = threshold if start_level is not None else record.threshold
-            record.anomaly = self.debouncer.update(record.score >= level) or (
+            record.anomaly = self.debouncer.update(record.score >= alarm_level) or (
                 start_level is not None and record.score >= start_level)
         else:
             record.anomaly = False
         decision = self.ladder.step(ee_pos, record.anomaly)
         record.stage, record.stage_name = int(decision.stage), decision.stage.name
         record.event = decision.event
-        if start_level is not None and decision.event.startswith("anomaly"):
+        if start_level is not None and record.anomaly:  # the idle ladder has just started on it
             record.event = f"{START_CHECK_EVENT} (level {start_level:.3f}): {decision.event}"
         if decision.translation is None:
             self._starting = False  # the policy drives from this step on
