@@ -81,7 +81,7 @@ class ThresholdConfig:
     # which the debounced alarm may fire. Needs >= 1/rate - 1 calibration episodes; None skips it.
     rollout_false_alarm_rate: float | None = 0.05
     # Per-episode rate for the `start` candidate: a quantile of the held-out nominal episodes' first
-    # frames, which the safety layer's start check judges the episode's first frames against (the robot
+    # frames, which the safety layer's start check judges an episode's first frame against (the robot
     # still at its start pose). Needs >= 1/rate - 1 calibration episodes; None skips it.
     start_false_alarm_rate: float | None = 0.05
     # Fraction of nominal episodes held out of the bank for conformal calibration and nominal TNR: of
