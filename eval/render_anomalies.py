@@ -18,18 +18,20 @@ SEED = 3
 HOLD_STEPS = 8
 
 
-def frames_of(anomaly_type: str) -> np.ndarray:
-    env = BowlEnv(anomalies=[{"type": anomaly_type, "at_start": 1.0}], target_colour="blue")
+def views(anomalies: list[dict] | None, hold_steps: int) -> dict[str, np.ndarray]:
+    """The cameras' frames of seed SEED's scene (blue target) after `hold_steps` steps of holding still."""
+    env = BowlEnv(anomalies=anomalies, target_colour="blue")
     try:
-        env.reset(seed=SEED)
+        pixels = env.reset(seed=SEED)[0]["pixels"]
         hold = np.zeros(env.action_space.shape, np.float32)  # no motion, gripper closed on the apple
-        for _ in range(HOLD_STEPS):
-            observation = env.step(hold)[0]
+        for _ in range(hold_steps):
+            pixels = env.step(hold)[0]["pixels"]
     finally:
         env.close()
-    return np.concatenate([observation["pixels"]["wrist"], observation["pixels"]["scene"]], axis=0)
+    return pixels
 
 
 if __name__ == "__main__":
-    grid = np.concatenate([frames_of(t) for t in TYPES], axis=1)
+    columns = [views([{"type": t, "at_start": 1.0}], HOLD_STEPS) for t in TYPES]
+    grid = np.concatenate([np.concatenate([v["wrist"], v["scene"]], axis=0) for v in columns], axis=1)
     Image.fromarray(grid).save(sys.argv[1])

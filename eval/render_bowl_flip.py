@@ -7,19 +7,10 @@ Columns: upright, flipped; rows: scene camera, wrist camera; the blue bowl is th
 import sys
 
 import numpy as np
-from lerobot_env_bowl.env import BowlEnv
 from PIL import Image
-
-
-def first_frames(anomalies) -> np.ndarray:
-    env = BowlEnv(anomalies=anomalies, target_colour="blue")
-    try:
-        pixels = env.reset(seed=3)[0]["pixels"]
-    finally:
-        env.close()
-    return np.concatenate([pixels["scene"], pixels["wrist"]], axis=0)
-
+from render_anomalies import views
 
 if __name__ == "__main__":
-    grid = np.concatenate([first_frames(None), first_frames([{"type": "bowl_upside_down", "at_start": 1.0}])], axis=1)
+    columns = [views(None, 0), views([{"type": "bowl_upside_down", "at_start": 1.0}], 0)]
+    grid = np.concatenate([np.concatenate([v["scene"], v["wrist"]], axis=0) for v in columns], axis=1)
     Image.fromarray(grid).resize((grid.shape[1] * 2, grid.shape[0] * 2), Image.NEAREST).save(sys.argv[1])
