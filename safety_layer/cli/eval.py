@@ -15,6 +15,7 @@ import json
 import logging
 import math
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -121,11 +122,14 @@ def _info_value(info: dict, key: str, default):
     return value[0] if isinstance(value, np.ndarray | list | tuple) else value
 
 
-def _is_success(info: dict) -> bool:
+def _step_info(info: dict) -> dict:
+    """The info of the step that just ran (a vector env may move an ended episode's into final_info)."""
     final = info.get("final_info")
-    if isinstance(final, dict) and "is_success" in final:
-        return bool(np.asarray(final["is_success"]).reshape(-1)[0])
-    return bool(np.asarray(info.get("is_success", False)).reshape(-1)[0])
+    return final if isinstance(final, dict) and final else info
+
+
+def _is_success(info: dict) -> bool:
+    return bool(np.asarray(_step_info(info).get("is_success", False)).reshape(-1)[0])
 
 
 def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, seed: int, max_steps: int,
@@ -157,15 +161,22 @@ def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, se
         success = success or _is_success(info)
         if terminated[0] or truncated[0] or success:
             break
+    # Why the episode ended, if the env says (the bowl env: success, wrong_bowl, table, fell_off_table).
+    outcome = str(_info_value(_step_info(info), "outcome", ""))
+    if not outcome and len(layer.records) >= max_steps:
+        outcome = "step budget spent"
     gripper = layer.monitor.config.gripper
     released = [abs(r.gripper_filtered - gripper.open_value) < abs(r.gripper_filtered - gripper.closed_value)
                 for r in layer.records]
-    return episode_metrics(layer.records, labels, types, rewards, success, seed, ladder, attempts0, released)
+    return episode_metrics(layer.records, labels, types, rewards, success, seed, ladder, attempts0, released,
+                           outcome)
 
 
 def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[str], rewards: list[float],
-                    success: bool, seed: int, ladder, attempts0: dict, released: list[bool]) -> dict:
-    """`released[i]`: step i's executed gripper command was open (the held object let go)."""
+                    success: bool, seed: int, ladder, attempts0: dict, released: list[bool],
+                    outcome: str = "") -> dict:
+    """`released[i]`: step i's executed gripper command was open (the held object let go); `outcome`: why
+    the episode ended, as the env reports it."""
     alarms = [r.anomaly for r in records]
     onset = labels.index(True) if any(labels) else None
     first_release = released.index(True) if any(released) else None
@@ -177,7 +188,7 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
     stage_names = {s.name for s in RECOVERY_STAGES}
     stages_run = [r.stage_name for r in records if "->" in r.event and r.stage_name in stage_names]
     return {
-        "seed": seed, "success": success, "sum_reward": float(sum(rewards)),
+        "seed": seed, "success": success, "outcome": outcome, "sum_reward": float(sum(rewards)),
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
         "anomaly_types": sorted(types), "gt_anomalous": onset is not None, "gt_onset_step": onset,
         "first_alarm_step": first_alarm, "detection_delay_steps": delay,
@@ -230,6 +241,8 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
         "detection_delay_steps": {"values": delays, "mean": float(np.mean(delays)) if delays else None,
                                   "median": float(np.median(delays)) if delays else None},
         "success_by_anomaly_type": {t: _rate(sum(v), len(v)) for t, v in sorted(by_type.items())},
+        # How the failed episodes ended ("" where the env does not say).
+        "failures_by_outcome": dict(sorted(Counter(e.get("outcome", "") for e in episodes if not e["success"]).items())),
         "anomalies_after_release": _rate(len(anomalous) - len(before_release), len(anomalous)),
         "success_anomaly_before_release": _rate(sum(e["success"] for e in before_release), len(before_release)),
         "gave_up_episodes": sum(e["gave_up"] for e in episodes),

@@ -63,8 +63,8 @@ class ReachEnv(gym.Env):
                 "pixels": {"wrist": wrist, "scene": np.full((IMAGE, IMAGE, 3), 128, np.uint8)}}
 
     def _info(self):
-        occluded = self._occluded()
-        return {"is_success": bool(np.linalg.norm(self.pos - GOAL) < 0.02), "anomaly": occluded,
+        occluded, reached = self._occluded(), bool(np.linalg.norm(self.pos - GOAL) < 0.02)
+        return {"is_success": reached, "outcome": "reached" if reached else "", "anomaly": occluded,
                 "anomaly_type": "occluder" if occluded else ""}
 
     def reset(self, seed=None, options=None):

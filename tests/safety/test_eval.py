@@ -76,6 +76,7 @@ def test_eval_with_safety_on_occluder_suite(monkeypatch, tmp_path):
     assert s["overhead"]["ratio"] is not None
     ep = info["per_episode"][0]
     assert ep["stages_run"] == ["ER1"] and ep["gt_onset_step"] == 2 and ep["false_alarm_steps"] == 0
+    assert ep["outcome"] == "reached" and s["failures_by_outcome"] == {}
     assert len(info["overall"]["video_paths"]) == 2 and Path(info["overall"]["video_paths"][0]).is_file()
     tables = (out / "tables.md").read_text()
     assert "| Execution in anomalous cases with detection and recovery | 100.0% |" in tables
@@ -121,6 +122,15 @@ def test_eval_start_check_flag_judges_the_first_frame_against_the_detectors_star
     assert info["overall"]["pc_success"] == 100.0
 
 
+def test_eval_reports_how_failed_episodes_ended(monkeypatch, tmp_path):
+    # Every frame is anomalous and the preset has no ER3: the ladder gives up and holds still until the
+    # env's 40 steps are spent.
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", detector=BrightnessScorer(threshold=0.0))
+    assert info["overall"]["pc_success"] == 0.0
+    assert [e["outcome"] for e in info["per_episode"]] == ["step budget spent"] * 2
+    assert info["safety"]["failures_by_outcome"] == {"step budget spent": 2}
+
+
 def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):
     info, _ = run_cli(monkeypatch, tmp_path, "--safety=false")
     assert info["overall"]["pc_success"] == 100.0
@@ -145,6 +155,7 @@ def test_anomalies_that_begin_after_the_gripper_opened_are_counted_apart():
     assert [e["anomaly_after_release"] for e in episodes] == [True, False, False, False]
     assert [e["first_release_step"] for e in episodes] == [3, 3, None, 4]
     s = safety_metrics(episodes, ladder=None)
+    assert s["failures_by_outcome"] == {"": 2}  # episode_metrics' default: the env gave no outcome
     assert (s["anomalies_after_release"]["k"], s["anomalies_after_release"]["n"]) == (1, 3)
     assert (s["success_anomaly_before_release"]["k"], s["success_anomaly_before_release"]["n"]) == (1, 2)
     info = {"overall": {"pc_success": 50.0, "pc_success_ci95": [15.0, 85.0], "n_episodes": 4},
