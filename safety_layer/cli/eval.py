@@ -75,6 +75,13 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # Let the first frame raise the alarm alone at the detector's `start` level (the preset's `start_check`,
     # default true; no effect with a detector that stores none).
     start_check: bool | None = None
+    # Reseed torch, numpy and random with each episode's seed (--seed + episode index, the env's seed too)
+    # at its start. A stochastic policy (octo's diffusion head) then replays an episode the same whatever
+    # ran before it, so conditions pair episode by episode: with and without the layer, an episode only
+    # differs from the layer's first intervention on. False seeds once, as lerobot-eval does: an episode
+    # that takes one more policy step then shifts every later one's noise. Deterministic policies (ACT)
+    # give the same results either way.
+    paired_episodes: bool = True
     # Write OUT/videos/eval_episode_N.mp4 for the first max_videos episodes.
     videos: bool = False
     max_videos: int = 10
@@ -352,6 +359,8 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
                                     [k for k in cfg.env.features_map.values() if "image" in k], action_names)
                     if cfg.rerun else None)
         frames = [] if cfg.videos and ep < cfg.max_videos else None
+        if cfg.paired_episodes:
+            set_seed(cfg.seed + ep)
         with torch.no_grad():
             metrics = run_episode(env, layer, env_preprocessor, env_postprocessor, cfg.seed + ep, max_steps,
                                   recorder, frames)

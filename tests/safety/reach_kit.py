@@ -142,6 +142,9 @@ class InferenceOnlyConfig(PreTrainedConfig):
 @dataclass
 class ReachConfig(InferenceOnlyConfig):
     gain: float = 0.5
+    # Gaussian noise on each action from torch's global generator: a stochastic policy, as octo's
+    # diffusion head is.
+    noise_std: float = 0.0
 
     def validate_features(self) -> None:
         if OBS_STATE not in self.input_features:
@@ -173,7 +176,10 @@ class ReachPolicy(PreTrainedPolicy):
         return self.select_action(batch)[:, None]
 
     def select_action(self, batch, **kwargs):
-        return self.linear(batch[OBS_STATE].float())
+        action = self.linear(batch[OBS_STATE].float())
+        if self.config.noise_std > 0:
+            action = action + self.config.noise_std * torch.randn_like(action)
+        return action
 
 
 def make_processors():
@@ -187,15 +193,15 @@ def make_processors():
     return pre, post
 
 
-def make_policy() -> ReachPolicy:
-    cfg = ReachConfig(device="cpu", push_to_hub=False,
+def make_policy(noise_std: float = 0.0) -> ReachPolicy:
+    cfg = ReachConfig(device="cpu", push_to_hub=False, noise_std=noise_std,
                       input_features={OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(4,))},
                       output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,))})
     return ReachPolicy(cfg)
 
 
-def save_checkpoint(directory: Path) -> Path:
-    policy = make_policy()
+def save_checkpoint(directory: Path, noise_std: float = 0.0) -> Path:
+    policy = make_policy(noise_std)
     policy.save_pretrained(directory)
     for pipeline in make_processors():
         pipeline.save_pretrained(directory)

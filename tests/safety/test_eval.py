@@ -52,13 +52,13 @@ def rrd_entities(path: Path) -> dict[str, int]:
     return rows
 
 
-def run_cli(monkeypatch, tmp_path, *extra, detector=None):
-    ckpt = save_checkpoint(tmp_path / "ckpt")
+def run_cli(monkeypatch, tmp_path, *extra, detector=None, n_episodes=2, seed=0, noise_std=0.0):
+    ckpt = save_checkpoint(tmp_path / "ckpt", noise_std)
     preset = tmp_path / "preset.yaml"
     preset.write_text(yaml.safe_dump(PRESET))
     out = tmp_path / "out"
-    argv = ["safety-eval", f"--policy.path={ckpt}", f"--env.type={ENV_TYPE}", "--eval.n_episodes=2",
-            "--eval.batch_size=1", "--seed=0", f"--output_dir={out}", f"--safety_preset={preset}", *extra]
+    argv = ["safety-eval", f"--policy.path={ckpt}", f"--env.type={ENV_TYPE}", f"--eval.n_episodes={n_episodes}",
+            "--eval.batch_size=1", f"--seed={seed}", f"--output_dir={out}", f"--safety_preset={preset}", *extra]
     monkeypatch.setattr(sys, "argv", argv)
     info = eval_safety(parse_config(), detector=detector)
     assert json.loads((out / "eval_info.json").read_text())["overall"]["pc_success"] == info["overall"]["pc_success"]
@@ -129,6 +129,23 @@ def test_eval_reports_how_failed_episodes_ended(monkeypatch, tmp_path):
     assert info["overall"]["pc_success"] == 0.0
     assert [e["outcome"] for e in info["per_episode"]] == ["step budget spent"] * 2
     assert info["safety"]["failures_by_outcome"] == {"step budget spent": 2}
+
+
+@pytest.mark.parametrize("paired", [True, False])
+def test_paired_episodes_replay_a_stochastic_policys_episode_whatever_ran_before_it(monkeypatch, tmp_path, paired):
+    """Episode 1 of a run from seed 0 and episode 0 of a run from seed 1 share the env seed; with paired
+    episodes they also share the policy's noise."""
+    def last_episode(name, n_episodes, seed):
+        info, _ = run_cli(monkeypatch, tmp_path / name, "--safety=false", f"--paired_episodes={paired}",
+                          n_episodes=n_episodes, seed=seed, noise_std=0.02)
+        episode = info["per_episode"][-1]
+        # what may differ: the index in its run, the recording's path, wall times
+        return {k: v for k, v in episode.items() if k not in ("episode_ix", "rrd_path") and not k.endswith("_s")}
+
+    after_another, first = last_episode("after", 2, 0), last_episode("first", 1, 1)
+    assert after_another["seed"] == first["seed"] == 1
+    differing = sorted(k for k in first if after_another[k] != first[k])
+    assert (differing == []) is paired, differing
 
 
 def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):
