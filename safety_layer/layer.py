@@ -23,7 +23,6 @@ from safety_layer.gripper import GripperFilterConfig, GripperMajorityFilter
 from safety_layer.recovery.ladder import RecoveryConfig, RecoveryLadder, RobotLayoutConfig, Stage
 from safety_layer.recovery.success_model import SuccessModel
 
-
 # How a step's event begins when the start check raised the alarm.
 START_CHECK_EVENT = "start check"
 
