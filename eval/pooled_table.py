@@ -1,5 +1,7 @@
 """Pools Table IV over seed sets: success per condition, with 95% Wilson intervals, for the seed_S
-folders that `eval/run_safety_evaluation.sh` writes (SEEDS="200000 300000 400000").
+folders that `eval/run_safety_evaluation.sh` writes (SEEDS="200000 300000 400000"). Where both runs of
+a comparison were made with paired episodes (safety-eval's default), it also pairs them episode by
+episode: which outcomes the layer changed, and the exact McNemar p-value.
 
     uv run python eval/pooled_table.py outputs/safety_eval_octo
 """
@@ -8,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from safety_layer.cli.eval import wilson_interval
+from safety_layer.cli.eval import mcnemar_p, paired_comparison, wilson_interval
 
 
 def _before_release(episode: dict) -> bool | None:
@@ -52,6 +54,33 @@ def main() -> None:
         lo, hi = (100 * b for b in wilson_interval(k_all, n_all)) if n_all else (float("nan"),) * 2
         pooled = f"**{100 * k_all / n_all:.0f} %** [{lo:.0f}, {hi:.0f}] ({n_all} ep.)" if n_all else "-"
         print(f"| {label} | {' | '.join(cells)} | {pooled} |")
+    print_paired(seed_dirs)
+
+
+# (without the layer, with it): the comparisons that pair episode by episode
+PAIRS = [("nominal", "nominal_with"), ("paper_without", "paper_with")]
+
+
+def print_paired(seed_dirs: list[Path]) -> None:
+    rows = []
+    for baseline, treated in PAIRS:
+        runs = [[json.loads((d / name / "eval_info.json").read_text()) for name in (baseline, treated)]
+                for d in seed_dirs if all((d / name / "eval_info.json").is_file() for name in (baseline, treated))]
+        if not runs or not all(info["safety"].get("paired_episodes") for run in runs for info in run):
+            continue
+        parts = [paired_comparison(b["per_episode"], t["per_episode"]) for b, t in runs]
+        total = {k: sum(p[k] for p in parts) for k in ("n", "both", "only_treated", "only_baseline", "neither",
+                                                       "untouched", "untouched_differing")}
+        gained, lost = total["only_treated"], total["only_baseline"]
+        rows.append(f"| `{baseline}` -> `{treated}` | {total['n']} | {total['both']} | {gained} | {lost} | "
+                    f"{total['neither']} | {mcnemar_p(gained, lost):.2g} | {total['untouched']} "
+                    f"({total['untouched_differing']}) |")
+    if rows:
+        print("\nPaired episodes (pooled over the seed sets):\n")
+        print("| Runs | Episodes | Succeeded in both | Only with the layer | Only without | Neither | McNemar p | "
+              "No alarm (of those, ended differently) |")
+        print("|---|---|---|---|---|---|---|---|")
+        print("\n".join(rows))
 
 
 if __name__ == "__main__":

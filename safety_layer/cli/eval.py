@@ -31,6 +31,7 @@ from lerobot.utils.constants import ACTION
 from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.io_utils import write_video
 from lerobot.utils.random_utils import set_seed
+from scipy.stats import binomtest
 from tqdm import trange
 
 from safety_layer.layer import START_CHECK_EVENT, AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
@@ -263,6 +264,33 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
     }
 
 
+def mcnemar_p(gained: int, lost: int) -> float:
+    """Exact McNemar p-value: a two-sided binomial test of the discordant pairs (`gained` succeeded only
+    with the treatment, `lost` only without it)."""
+    return float(binomtest(gained, gained + lost).pvalue) if gained + lost else 1.0
+
+
+def paired_comparison(baseline: list[dict], treated: list[dict]) -> dict:
+    """Episode by episode, two runs on the same seeds (made with `--paired_episodes`), e.g. without and
+    with the layer: how many succeeded in both, only with the treatment, only without it, in neither;
+    the exact McNemar p-value of the difference; and,
+    as a check of the pairing, how many treated episodes saw no alarm and no fail-safe (`untouched`) and
+    how many of those still ended differently (0 when the pairing holds)."""
+    by_seed = {e["seed"]: e for e in baseline}
+    if sorted(by_seed) != sorted(e["seed"] for e in treated):
+        raise ValueError("the two runs have different episode seeds: run both with the same --seed and "
+                         "--eval.n_episodes")
+    pairs = Counter((by_seed[e["seed"]]["success"], e["success"]) for e in treated)
+    gained, lost = pairs[(False, True)], pairs[(True, False)]
+    untouched = [e for e in treated if e["first_alarm_step"] is None and not e["fail_safe_steps"]]
+    return {"n": len(treated), "both": pairs[(True, True)], "only_treated": gained, "only_baseline": lost,
+            "neither": pairs[(False, False)],
+            "mcnemar_p": mcnemar_p(gained, lost),
+            "untouched": len(untouched),
+            "untouched_differing": sum((e["success"], e["steps"]) != (by_seed[e["seed"]]["success"],
+                                                                      by_seed[e["seed"]]["steps"]) for e in untouched)}
+
+
 def condition_name(info: dict) -> str:
     if not info["safety"]["anomalies"]:
         return "Nominal execution (without anomalies)" + (" with the safety layer" if info["safety"]["enabled"]
@@ -388,7 +416,8 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         },
         "per_episode": episodes,
         "safety": {"enabled": cfg.safety, "anomalies": cfg.anomalies, "env_type": cfg.env.type,
-                   "policy_type": cfg.policy.type, "layer_config": asdict(layer_cfg),
+                   "policy_type": cfg.policy.type, "paired_episodes": cfg.paired_episodes,
+                   "layer_config": asdict(layer_cfg),
                    **safety_metrics(episodes, layer.monitor.ladder)},
     }
     (output_dir / "eval_info.json").write_text(json.dumps(info, indent=2))

@@ -15,6 +15,7 @@ from safety_layer.cli.eval import (
     episode_metrics,
     eval_safety,
     markdown_tables,
+    paired_comparison,
     parse_config,
     safety_metrics,
     wilson_interval,
@@ -138,6 +139,7 @@ def test_paired_episodes_replay_a_stochastic_policys_episode_whatever_ran_before
     def last_episode(name, n_episodes, seed):
         info, _ = run_cli(monkeypatch, tmp_path / name, "--safety=false", f"--paired_episodes={paired}",
                           n_episodes=n_episodes, seed=seed, noise_std=0.02)
+        assert info["safety"]["paired_episodes"] is paired
         episode = info["per_episode"][-1]
         # what may differ: the index in its run, the recording's path, wall times
         return {k: v for k, v in episode.items() if k not in ("episode_ix", "rrd_path") and not k.endswith("_s")}
@@ -146,6 +148,25 @@ def test_paired_episodes_replay_a_stochastic_policys_episode_whatever_ran_before
     assert after_another["seed"] == first["seed"] == 1
     differing = sorted(k for k in first if after_another[k] != first[k])
     assert (differing == []) is paired, differing
+
+
+def test_paired_comparison_counts_discordant_episodes_and_checks_the_pairing():
+    def episode(seed, success, steps=30, alarm=None):
+        return {"seed": seed, "success": success, "steps": steps, "first_alarm_step": alarm, "fail_safe_steps": 0}
+
+    without = [episode(0, True), episode(1, False), episode(2, False), episode(3, True), episode(4, True)]
+    with_layer = [episode(0, True), episode(1, True, 80, alarm=3), episode(2, True, 90, alarm=5),
+                  episode(3, False, 200, alarm=1), episode(4, True)]
+    c = paired_comparison(without, with_layer)
+    assert (c["both"], c["only_treated"], c["only_baseline"], c["neither"]) == (2, 2, 1, 0)
+    assert c["mcnemar_p"] == pytest.approx(1.0)  # 2 against 1 discordant pairs: no evidence either way
+    assert (c["untouched"], c["untouched_differing"]) == (2, 0)
+    # An untouched episode that ended differently means the runs were not paired.
+    assert paired_comparison(without, [*with_layer[:4], episode(4, True, steps=31)])["untouched_differing"] == 1
+    lopsided = paired_comparison([episode(i, False) for i in range(10)], [episode(i, True, alarm=0) for i in range(10)])
+    assert lopsided["mcnemar_p"] == pytest.approx(2 * 0.5 ** 10)
+    with pytest.raises(ValueError, match="different episode seeds"):
+        paired_comparison(without, with_layer[:4])
 
 
 def test_eval_without_safety_counts_false_alarm_free_nominal(monkeypatch, tmp_path):
