@@ -1,0 +1,100 @@
+"""How a multi-member detector's members could be combined, compared on held-out labelled frames.
+
+    uv run python eval/combination_rules.py --detector_path=outputs/detector_octo_motion_start \
+        --rollouts_root=outputs/safety_eval_octo/nominal_rollouts --output=OUT.json
+
+Scores the detector's held-out nominal calibration episodes (named in its report) and a labelled test
+set with every member, through the same `score_views` the safety layer calls, then combines the members
+by each rule, sets each rule's split-conformal threshold at `--false_alarm_rate` on the calibration
+frames, and reports frame AUROC, precision / recall / F1 and false-positive rate at that threshold, and
+AUROC and recall per anomaly type:
+
+- `max_normalized`: the shipped rule, the largest of score / member normalizer (its 1 % quantile);
+- `min_p`: the smallest conformal p-value, each member's score ranked among its own calibration scores,
+  so every member is in the same units over its whole range, not only at one quantile;
+- `sum_normalized`: the sum of the normalised scores.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from emit import emit
+
+from safety_layer import load_detector
+from safety_layer.detector.data import load_frames
+from safety_layer.detector.metrics import frame_metrics, per_type_metrics
+from safety_layer.detector.multi import MultiCameraDetector
+from safety_layer.detector.threshold import conformal_threshold
+
+
+def member_scores(det: MultiCameraDetector, frames: dict) -> dict[str, np.ndarray]:
+    """{member: normalised scores} over every frame, episode by episode (temporal members keep history)."""
+    episode_index = next(iter(frames.values())).episode_index
+    out: dict[str, list] = {name: [] for name in det.members}
+    for episode in np.unique(episode_index):
+        det.reset()
+        in_episode = episode_index == episode
+        for name, scores in det.score_views({k: f.frames[in_episode] for k, f in frames.items()}).items():
+            out[name].append(np.asarray(scores, dtype=np.float64))
+    return {name: np.concatenate(parts) for name, parts in out.items()}
+
+
+def conformal_p_values(scores: np.ndarray, calibration: np.ndarray) -> np.ndarray:
+    """(1 + #calibration scores >= s) / (n + 1) for each s: the conformal p-value of a nominal score."""
+    ranked = np.sort(calibration)
+    at_least = len(ranked) - np.searchsorted(ranked, scores, side="left")
+    return (1.0 + at_least) / (len(ranked) + 1.0)
+
+
+def combine(rule: str, scores: dict[str, np.ndarray], calibration: dict[str, np.ndarray]) -> np.ndarray:
+    stacked = np.stack(list(scores.values()))
+    if rule == "max_normalized":
+        return stacked.max(axis=0)
+    if rule == "sum_normalized":
+        return stacked.sum(axis=0)
+    if rule == "min_p":
+        p = np.stack([conformal_p_values(scores[name], calibration[name]) for name in scores])
+        return -np.log10(p.min(axis=0))
+    raise ValueError(f"unknown rule {rule!r}")
+
+
+RULES = ("max_normalized", "min_p", "sum_normalized")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--detector_path", type=Path, required=True)
+    parser.add_argument("--rollouts_root", type=Path, required=True,
+                        help="the dataset the detector's calibration episodes come from (its --rollouts.root)")
+    parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
+    parser.add_argument("--false_alarm_rate", type=float, default=0.01)
+    parser.add_argument("--output", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    det = load_detector(args.detector_path)
+    if not isinstance(det, MultiCameraDetector):
+        raise SystemExit(f"{args.detector_path} holds a single detector: there is nothing to combine")
+    episodes = json.loads((args.detector_path / "report.json").read_text())["splits"]["calibration_episodes"]
+    calibration = member_scores(det, {k: load_frames("local/calibration", args.rollouts_root, k, episodes=episodes,
+                                                     progress=False) for k in det.camera_keys})
+    test_frames = {k: load_frames("local/test", args.test_root, k, progress=False) for k in det.camera_keys}
+    test = member_scores(det, test_frames)
+    labelled = next(iter(test_frames.values()))
+    results = {}
+    for rule in RULES:
+        threshold = conformal_threshold(combine(rule, calibration, calibration), args.false_alarm_rate).value
+        scores = combine(rule, test, calibration)
+        by_type = per_type_metrics(labelled.anomaly, labelled.anomaly_type, scores, threshold, labelled.type_name)
+        results[rule] = {"threshold": threshold, "frames": frame_metrics(labelled.anomaly, scores, threshold),
+                         "by_type": {t: {k: m.get(k) for k in ("auroc_vs_nominal", "recall")}
+                                     for t, m in by_type.items() if t != "none"}}
+    emit({"detector": str(args.detector_path), "test": str(args.test_root), "n_calibration_frames":
+          int(len(next(iter(calibration.values())))), "false_alarm_rate": args.false_alarm_rate, "rules": results},
+         args.output)
+
+
+if __name__ == "__main__":
+    main()
