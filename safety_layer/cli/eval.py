@@ -250,7 +250,8 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
                                   "median": float(np.median(delays)) if delays else None},
         "success_by_anomaly_type": {t: _rate(sum(v), len(v)) for t, v in sorted(by_type.items())},
         # How the failed episodes ended ("" where the env does not say).
-        "failures_by_outcome": dict(sorted(Counter(e.get("outcome", "") for e in episodes if not e["success"]).items())),
+        "failures_by_outcome": dict(sorted(Counter(e.get("outcome", "") for e in episodes
+                                                   if not e["success"]).items())),
         "anomalies_after_release": _rate(len(anomalous) - len(before_release), len(anomalous)),
         "success_anomaly_before_release": _rate(sum(e["success"] for e in before_release), len(before_release)),
         "gave_up_episodes": sum(e["gave_up"] for e in episodes),
@@ -273,9 +274,9 @@ def mcnemar_p(gained: int, lost: int) -> float:
 def paired_comparison(baseline: list[dict], treated: list[dict]) -> dict:
     """Episode by episode, two runs on the same seeds (made with `--paired_episodes`), e.g. without and
     with the layer: how many succeeded in both, only with the treatment, only without it, in neither;
-    the exact McNemar p-value of the difference; and,
-    as a check of the pairing, how many treated episodes saw no alarm and no fail-safe (`untouched`) and
-    how many of those still ended differently (0 when the pairing holds)."""
+    the exact McNemar p-value of the difference; and, as a check of the pairing, how many treated
+    episodes saw no alarm and no fail-safe (`untouched`) and how many of those still ended differently
+    (0 when the pairing holds)."""
     by_seed = {e["seed"]: e for e in baseline}
     if sorted(by_seed) != sorted(e["seed"] for e in treated):
         raise ValueError("the two runs have different episode seeds: run both with the same --seed and "
@@ -283,12 +284,11 @@ def paired_comparison(baseline: list[dict], treated: list[dict]) -> dict:
     pairs = Counter((by_seed[e["seed"]]["success"], e["success"]) for e in treated)
     gained, lost = pairs[(False, True)], pairs[(True, False)]
     untouched = [e for e in treated if e["first_alarm_step"] is None and not e["fail_safe_steps"]]
+    ended_differently = [e for e in untouched if (e["success"], e["steps"]) != (by_seed[e["seed"]]["success"],
+                                                                             by_seed[e["seed"]]["steps"])]
     return {"n": len(treated), "both": pairs[(True, True)], "only_treated": gained, "only_baseline": lost,
-            "neither": pairs[(False, False)],
-            "mcnemar_p": mcnemar_p(gained, lost),
-            "untouched": len(untouched),
-            "untouched_differing": sum((e["success"], e["steps"]) != (by_seed[e["seed"]]["success"],
-                                                                      by_seed[e["seed"]]["steps"]) for e in untouched)}
+            "neither": pairs[(False, False)], "mcnemar_p": mcnemar_p(gained, lost),
+            "untouched": len(untouched), "untouched_differing": len(ended_differently)}
 
 
 def condition_name(info: dict) -> str:
