@@ -26,20 +26,8 @@ from emit import emit
 from safety_layer import load_detector
 from safety_layer.detector.data import load_frames
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics
-from safety_layer.detector.multi import MultiCameraDetector
+from safety_layer.detector.multi import MultiCameraDetector, score_episodes
 from safety_layer.detector.threshold import conformal_threshold
-
-
-def member_scores(det: MultiCameraDetector, frames: dict) -> dict[str, np.ndarray]:
-    """{member: normalised scores} over every frame, episode by episode (temporal members keep history)."""
-    episode_index = next(iter(frames.values())).episode_index
-    out: dict[str, list] = {name: [] for name in det.members}
-    for episode in np.unique(episode_index):
-        det.reset()
-        in_episode = episode_index == episode
-        for name, scores in det.score_views({k: f.frames[in_episode] for k, f in frames.items()}).items():
-            out[name].append(np.asarray(scores, dtype=np.float64))
-    return {name: np.concatenate(parts) for name, parts in out.items()}
 
 
 def conformal_p_values(scores: np.ndarray, calibration: np.ndarray) -> np.ndarray:
@@ -78,10 +66,10 @@ def main() -> None:
     if not isinstance(det, MultiCameraDetector):
         raise SystemExit(f"{args.detector_path} holds a single detector: there is nothing to combine")
     episodes = json.loads((args.detector_path / "report.json").read_text())["splits"]["calibration_episodes"]
-    calibration = member_scores(det, {k: load_frames("local/calibration", args.rollouts_root, k, episodes=episodes,
+    calibration = score_episodes(det, {k: load_frames("local/calibration", args.rollouts_root, k, episodes=episodes,
                                                      progress=False) for k in det.camera_keys})
     test_frames = {k: load_frames("local/test", args.test_root, k, progress=False) for k in det.camera_keys}
-    test = member_scores(det, test_frames)
+    test = score_episodes(det, test_frames)
     labelled = next(iter(test_frames.values()))
     results = {}
     for rule in RULES:

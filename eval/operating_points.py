@@ -13,14 +13,13 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
 from emit import emit
 
 from safety_layer import load_detector
 from safety_layer.detector.data import load_frames
 from safety_layer.detector.metrics import rollout_metrics
-from safety_layer.detector.multi import combined_score
+from safety_layer.detector.multi import combined_score, score_episodes
 from safety_layer.detector.threshold import conformal_threshold
 
 
@@ -40,12 +39,7 @@ def main() -> None:
     frames = {key: load_frames("local/calibration", args.rollouts_root, key, episodes=episodes, progress=False)
               for key in det.camera_keys}
     episode_index = next(iter(frames.values())).episode_index
-    scores = []
-    for episode in np.unique(episode_index):  # one at a time, in order: a temporal member keeps history
-        det.reset()
-        in_episode = episode_index == episode
-        scores.append(combined_score(det.score_views({k: f.frames[in_episode] for k, f in frames.items()})))
-    scores = np.concatenate(scores)
+    scores = combined_score(score_episodes(det, frames))
     points = []
     for rate in args.rates:
         threshold = conformal_threshold(scores, rate).value

@@ -36,6 +36,20 @@ def combined_score(member_scores: dict[str, np.ndarray]) -> np.ndarray:
     return np.max(np.stack([np.asarray(s, dtype=np.float64) for s in member_scores.values()]), axis=0)
 
 
+def score_episodes(det, frames: dict) -> dict[str, np.ndarray]:
+    """{member: scores} of whole recorded episodes, scored one episode at a time and in order (a temporal
+    member keeps history within an episode) through `score_views`, as the safety layer scores them.
+    `frames`: {camera key: FrameSet} of the same frames; `det`: any detector with `score_views`."""
+    episode_index = next(iter(frames.values())).episode_index
+    parts: dict[str, list[np.ndarray]] = {}
+    for episode in np.unique(episode_index):
+        det.reset()
+        in_episode = episode_index == episode
+        for name, scores in det.score_views({k: f.frames[in_episode] for k, f in frames.items()}).items():
+            parts.setdefault(name, []).append(np.asarray(scores, dtype=np.float64))
+    return {name: np.concatenate(chunks) for name, chunks in parts.items()}
+
+
 def motion_member_name(camera_key: str) -> str:
     return f"{camera_key}_motion"
 

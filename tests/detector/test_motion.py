@@ -11,7 +11,9 @@ from synth_data import nominal_frame
 from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.detector.backbone import build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
+from safety_layer.detector.data import FrameSet
 from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.multi import score_episodes
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
 LAG = 3
@@ -76,6 +78,22 @@ def test_scoring_frame_by_frame_equals_the_offline_differences(motion, scenes):
         motion.observe({SCENE: frame[None]})
     motion_scores = motion.score(shaken[5:8])
     np.testing.assert_allclose(motion_scores, offline[len(held_out) + 5 : len(held_out) + 8], rtol=1e-5, atol=0.05)
+
+
+def test_score_episodes_starts_each_recorded_episode_afresh(motion, scenes):
+    """Offline scoring of a recorded set (eval scripts) goes through score_views episode by episode, so a
+    temporal member's history never spans two episodes."""
+    _, held_out, shaken = scenes
+    frames = np.concatenate([held_out, shaken])
+    ep = np.repeat([0, 1], [len(held_out), len(shaken)])
+    frame_index = np.concatenate([np.arange(len(held_out)), np.arange(len(shaken))])
+    recorded = FrameSet(frames, ep, frame_index, anomaly=None, anomaly_type=None, type_names=[])
+    offline = motion.bank.score(motion.features(lagged_differences(frames, ep, frame_index, LAG))).numpy()
+    scores = score_episodes(motion, {SCENE: recorded})
+    assert list(scores) == [SCENE] and scores[SCENE].shape == (len(frames),)
+    np.testing.assert_allclose(scores[SCENE], offline, rtol=1e-5, atol=0.05)
+    motion.reset()  # the second episode's first frame was scored with no history, as after a reset
+    assert scores[SCENE][len(held_out)] == pytest.approx(motion.score(shaken[:1])[0], rel=1e-5, abs=0.05)
 
 
 def test_a_shaken_scene_scores_above_every_nominal_change(motion, scenes):
