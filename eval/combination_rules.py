@@ -26,7 +26,7 @@ from emit import emit
 from safety_layer import load_detector
 from safety_layer.detector.data import load_frames
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics
-from safety_layer.detector.multi import MultiCameraDetector, score_episodes
+from safety_layer.detector.multi import MultiCameraDetector, combined_score, score_episodes
 from safety_layer.detector.threshold import conformal_threshold
 
 
@@ -38,11 +38,10 @@ def conformal_p_values(scores: np.ndarray, calibration: np.ndarray) -> np.ndarra
 
 
 def combine(rule: str, scores: dict[str, np.ndarray], calibration: dict[str, np.ndarray]) -> np.ndarray:
-    stacked = np.stack(list(scores.values()))
     if rule == "max_normalized":
-        return stacked.max(axis=0)
+        return combined_score(scores)
     if rule == "sum_normalized":
-        return stacked.sum(axis=0)
+        return np.stack(list(scores.values())).sum(axis=0)
     if rule == "min_p":
         p = np.stack([conformal_p_values(scores[name], calibration[name]) for name in scores])
         return -np.log10(p.min(axis=0))

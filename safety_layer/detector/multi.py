@@ -41,13 +41,13 @@ def score_episodes(det, frames: dict) -> dict[str, np.ndarray]:
     member keeps history within an episode) through `score_views`, as the safety layer scores them.
     `frames`: {camera key: FrameSet} of the same frames; `det`: any detector with `score_views`."""
     episode_index = next(iter(frames.values())).episode_index
-    parts: dict[str, list[np.ndarray]] = {}
+    out: dict[str, np.ndarray] = {}
     for episode in np.unique(episode_index):
         det.reset()
         in_episode = episode_index == episode
         for name, scores in det.score_views({k: f.frames[in_episode] for k, f in frames.items()}).items():
-            parts.setdefault(name, []).append(np.asarray(scores, dtype=np.float64))
-    return {name: np.concatenate(chunks) for name, chunks in parts.items()}
+            out.setdefault(name, np.empty(len(episode_index)))[in_episode] = scores  # in the frames' own order
+    return out
 
 
 def motion_member_name(camera_key: str) -> str:
