@@ -19,6 +19,9 @@ gripper:
   enabled: true
 recovery:
   er1_hold_s: 4.5
+  # >0: ER1's pause ends once the alarm has been clear this long (s). 0.5 gave octo 78 % under the paper
+  # suite against 77 % and the same nominal episodes (README, "Ending the pause early"): off.
+  er1_release_after_clear_s: 0.0
   er2_sigma_d: 0.02
   settle_s: 0.5
   position_tolerance: 0.005

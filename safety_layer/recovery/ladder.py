@@ -40,6 +40,9 @@ class RobotLayoutConfig:
 @dataclass
 class RecoveryConfig:
     er1_hold_s: float = 4.5
+    # ER1 ends early once the alarm has been clear this long (0: always hold er1_hold_s, as the paper's
+    # pause does). A transient anomaly that passes after 1 s then costs ~1.5 s of budget, not 4.5.
+    er1_release_after_clear_s: float = 0.0
     er2_sigma_d: float = 0.02
     # After a move, hold this long so the detector judges the new view over a few frames.
     settle_s: float = 0.5
@@ -125,6 +128,7 @@ class RecoveryLadder:
         self._target: np.ndarray | None = None
         self._move_steps_left = 0
         self._hold_steps_left = 0
+        self._clear_steps = 0  # consecutive steps without an alarm during ER1's pause
         self._returning = False  # the stage cleared; moving to a start pose before handing back
 
     @property
@@ -144,6 +148,7 @@ class RecoveryLadder:
         if stage == Stage.ER1:
             self._target, self._move_steps_left = None, 0
             self._hold_steps_left = self._steps(self.config.er1_hold_s)
+            self._clear_steps = 0
             return f"ER1: hold still for {self._hold_steps_left} steps"
         if stage == Stage.ER2:
             offset = self.rng.normal(0.0, self.config.er2_sigma_d, size=len(ee_pos))
@@ -199,7 +204,7 @@ class RecoveryLadder:
         motion = self._motion(ee_pos)
         if self._move_steps_left > 0:
             return LadderDecision(self.stage, motion)
-        if self._hold_steps_left > 0:
+        if self._hold_steps_left > 0 and not self._pause_cleared_early(alarm):
             self._hold_steps_left -= 1
             return LadderDecision(self.stage, np.zeros_like(ee_pos))
         # The stage has finished: judge it on the current alarm.
@@ -218,6 +223,13 @@ class RecoveryLadder:
                                   reset_policy=True)
         event = f"{finished.name} did not clear the anomaly -> " + self._start(self._next_stage(finished), ee_pos)
         return LadderDecision(self.stage, self._motion(ee_pos), event, reset_policy=reset_policy)
+
+    def _pause_cleared_early(self, alarm: bool) -> bool:
+        """True when ER1's pause may end now: the alarm has been clear for er1_release_after_clear_s."""
+        if self.stage != Stage.ER1 or self._returning or self.config.er1_release_after_clear_s <= 0:
+            return False
+        self._clear_steps = 0 if alarm else self._clear_steps + 1
+        return self._clear_steps >= self._steps(self.config.er1_release_after_clear_s)
 
     def _next_stage(self, stage: Stage) -> Stage:
         """The stage to try after `stage` did not (lastingly) clear the anomaly."""

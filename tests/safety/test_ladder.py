@@ -108,6 +108,26 @@ def test_an_alarm_soon_after_a_hand_back_goes_on_to_the_next_stage(layout, succe
     assert decisions[-1].stage == Stage.ER1
 
 
+def test_er1_ends_early_once_the_alarm_has_stayed_clear(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=4.5, er1_release_after_clear_s=0.5, max_resets=1)
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    # Alarm at step 0; a clear spell of 3 steps is broken by an alarm, then 5 clear steps end the pause.
+    decisions, _ = _run(ladder, [True] * 2 + [False] * 3 + [True] + [False] * 10)
+    stages = [d.stage for d in decisions]
+    assert stages[:10] == [Stage.ER1] * 10 and stages[10] == Stage.NONE
+    assert "ER1 cleared" in decisions[10].event and decisions[10].reset_policy
+    assert ladder.cleared[Stage.ER1] == 1 and ladder.attempts[Stage.ER2] == 0
+    # Without the option the pause runs its full 45 steps on the same alarms.
+    ladder = RecoveryLadder(RecoveryConfig(er1_hold_s=4.5, max_resets=1), layout, success_model)
+    decisions, _ = _run(ladder, [True] * 2 + [False] * 50)
+    assert [d.stage for d in decisions].index(Stage.NONE) == 46
+    # An alarm that never clears still escalates after er1_hold_s.
+    ladder = RecoveryLadder(cfg, layout, success_model)
+    decisions, _ = _run(ladder, [True] * 50)
+    assert [d.stage for d in decisions if "->" in d.event][:2] == [Stage.ER1, Stage.ER2]
+    assert sum(d.stage == Stage.ER1 for d in decisions) == 46
+
+
 def test_er2_offset_then_er3_reaches_a_success_sample(layout, success_model):
     cfg = RecoveryConfig(er1_hold_s=0.1, settle_s=0.2, max_resets=1, seed=3)
     ladder = RecoveryLadder(cfg, layout, success_model)
