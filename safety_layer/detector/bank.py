@@ -15,25 +15,40 @@ INDEX_TYPES = ("exact", "flat", "ivf", "hnsw")
 STD_EPS = 1e-8
 
 
-def knn_distances(
+def knn_search(
     queries: torch.Tensor, bank: torch.Tensor, k: int = 1, chunk_size: int = 1024, bank_sq_norms=None
-) -> torch.Tensor:
-    """Exact Euclidean distances to the k nearest bank rows, ascending: (Q, k)."""
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Exact Euclidean distances to the k nearest bank rows, ascending, and their row indices: (Q, k) each."""
     if k > bank.shape[0]:
         raise ValueError(f"k={k} neighbours requested from a bank of {bank.shape[0]} entries")
     if bank_sq_norms is None:
         bank_sq_norms = bank.pow(2).sum(1)
-    out = []
+    distances, indices = [], []
     for start in range(0, queries.shape[0], chunk_size):
         q = queries[start : start + chunk_size]
         d2 = q.pow(2).sum(1, keepdim=True) - 2.0 * (q @ bank.T) + bank_sq_norms.unsqueeze(0)
-        best = d2.min(dim=1, keepdim=True).values if k == 1 else d2.topk(k, dim=1, largest=False).values
-        out.append(best.clamp_min_(0.0).sqrt_())
-    return torch.cat(out)
+        best, index = d2.min(dim=1, keepdim=True) if k == 1 else d2.topk(k, dim=1, largest=False)
+        distances.append(best.clamp_min_(0.0).sqrt_())
+        indices.append(index)
+    return torch.cat(distances), torch.cat(indices)
+
+
+def knn_distances(
+    queries: torch.Tensor, bank: torch.Tensor, k: int = 1, chunk_size: int = 1024, bank_sq_norms=None
+) -> torch.Tensor:
+    """Exact Euclidean distances to the k nearest bank rows, ascending: (Q, k)."""
+    return knn_search(queries, bank, k, chunk_size, bank_sq_norms)[0]
 
 
 class MemoryBank:
-    """z-scored nominal features plus a search index; the score is the mean distance to k neighbours."""
+    """z-scored nominal features plus a search index; the score is the mean distance to k neighbours.
+
+    With `sparse_scaling`, a query whose nearest entry lies where the bank is sparse (that entry's own
+    nearest neighbour is farther than the bank's median spacing) has its score scaled down by
+    median spacing / that entry's spacing. Nominal views the policy passes quickly (a close-up descent
+    into a bowl) are sampled sparsely at 10 fps, so a new one lies far from its nearest entry although
+    nothing is wrong; entries in dense regions keep the plain distance.
+    """
 
     def __init__(
         self,
@@ -45,6 +60,8 @@ class MemoryBank:
         ivf_nlist: int | None = None,
         ivf_nprobe: int = 8,
         hnsw_m: int = 32,
+        sparse_scaling: bool = False,
+        spacing: torch.Tensor | None = None,
     ):
         if index_type not in INDEX_TYPES:
             raise ValueError(f"unknown bank index {index_type!r}; choose one of {INDEX_TYPES}")
@@ -56,6 +73,17 @@ class MemoryBank:
         self.ivf_nlist, self.ivf_nprobe, self.hnsw_m = ivf_nlist, ivf_nprobe, hnsw_m
         self._sq_norms = self.features.pow(2).sum(1)
         self._faiss_index = self._build_faiss_index() if index_type != "exact" else None
+        self.sparse_scaling = sparse_scaling
+        self.spacing = None
+        if sparse_scaling:
+            if len(self.features) < 2:
+                raise ValueError("sparse_scaling needs a bank of at least 2 entries (each entry's spacing is the "
+                                 "distance to its nearest other entry)")
+            # Each entry's distance to its nearest other entry (the first neighbour is the entry itself).
+            self.spacing = spacing.float() if spacing is not None else self._nearest_other_distances()
+            if self.spacing.shape != (len(self.features),):
+                raise ValueError(f"bank spacing has shape {tuple(self.spacing.shape)}, expected ({len(self.features)},)")
+            self._median_spacing = self.spacing.median()
 
     @classmethod
     def from_raw_features(cls, raw: torch.Tensor, **kwargs) -> "MemoryBank":
@@ -77,14 +105,29 @@ class MemoryBank:
         """Anomaly score of raw (unnormalised) features: (B, D) -> (B,)."""
         if raw.shape[-1] != self.dim:
             raise ValueError(f"features have dimension {raw.shape[-1]}, the bank has {self.dim}")
-        return self.search(self.normalize(raw)).mean(1)
+        distances, indices = self.search_with_indices(self.normalize(raw))
+        scores = distances.mean(1)
+        if self.sparse_scaling:
+            scores = scores * (self._median_spacing / self.spacing[indices[:, 0]].clamp_min(1e-12)).clamp(max=1.0)
+        return scores
 
     def search(self, queries: torch.Tensor) -> torch.Tensor:
         """Distances to the k nearest entries of already-normalised queries: (B, k)."""
+        return self.search_with_indices(queries)[0]
+
+    def search_with_indices(self, queries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Distances to the k nearest entries of already-normalised queries and their indices: (B, k) each."""
         if self._faiss_index is None:
-            return knn_distances(queries, self.features, self.k, bank_sq_norms=self._sq_norms)
-        d2, _ = self._faiss_index.search(np.ascontiguousarray(queries.detach().cpu().numpy(), np.float32), self.k)
-        return torch.from_numpy(np.sqrt(np.maximum(d2, 0.0)))
+            return knn_search(queries, self.features, self.k, bank_sq_norms=self._sq_norms)
+        d2, index = self._faiss_index.search(np.ascontiguousarray(queries.detach().cpu().numpy(), np.float32), self.k)
+        return torch.from_numpy(np.sqrt(np.maximum(d2, 0.0))), torch.from_numpy(index)
+
+    def _nearest_other_distances(self) -> torch.Tensor:
+        """Each entry's distance to its nearest other entry, through the bank's own index."""
+        if self._faiss_index is None:
+            return knn_distances(self.features, self.features, 2, bank_sq_norms=self._sq_norms)[:, 1]
+        d2, _ = self._faiss_index.search(np.ascontiguousarray(self.features.cpu().numpy(), np.float32), 2)
+        return torch.from_numpy(np.sqrt(np.maximum(d2[:, 1], 0.0)))
 
     def _build_faiss_index(self):
         import faiss
@@ -104,11 +147,13 @@ class MemoryBank:
         return index
 
     def tensors(self) -> dict[str, torch.Tensor]:
-        return {"features": self.features, "mean": self.mean, "std": self.std}
+        spacing = {} if self.spacing is None else {"spacing": self.spacing}
+        return {"features": self.features, "mean": self.mean, "std": self.std, **spacing}
 
     def params(self) -> dict:
         return {"index": self.index_type, "k": self.k, "ivf_nlist": self.ivf_nlist,
-                "ivf_nprobe": self.ivf_nprobe, "hnsw_m": self.hnsw_m, "size": len(self)}
+                "ivf_nprobe": self.ivf_nprobe, "hnsw_m": self.hnsw_m, "sparse_scaling": self.sparse_scaling,
+                "size": len(self)}
 
 
 def k_center_greedy(features: torch.Tensor, n_select: int, projection_dim: int | None = 128, seed: int = 0):

@@ -224,7 +224,8 @@ class AnomalyDetector:
         bank = MemoryBank(
             bank_tensors["features"], bank_tensors["mean"], bank_tensors["std"], index_type=bank_params["index"],
             k=bank_params["k"], ivf_nlist=bank_params["ivf_nlist"], ivf_nprobe=bank_params["ivf_nprobe"],
-            hnsw_m=bank_params["hnsw_m"],
+            hnsw_m=bank_params["hnsw_m"], sparse_scaling=bank_params.get("sparse_scaling", False),
+            spacing=bank_tensors.get("spacing"),
         )
         kind_params = {k: cfg[k] for k in cls.kind_params}
         known = {"format_version", "kind", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi",

@@ -123,6 +123,9 @@ class TrainDetectorConfig:
     # moving arm and the background judges the workspace better from the lower half: the arm's poses no
     # longer dominate the nearest-neighbour distance, and a bowl is a larger share of the pooled feature.
     camera_rois: dict[str, list[float]] = field(default_factory=dict)
+    # Cameras whose frame member scales its score down where its bank is sparse (`MemoryBank`,
+    # `sparse_scaling`); the others, and temporal members, keep the plain nearest-neighbour distance.
+    sparse_scaling_cameras: list[str] = field(default_factory=list)
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     dino: DinoConfig = field(default_factory=DinoConfig)
@@ -206,15 +209,15 @@ def build_detector(backbone, cfg: TrainDetectorConfig, bank_frames: FrameSet, fr
     raw = extract(probe, bank_frames.frames, cfg.progress, "bank features")
     t_features = time.perf_counter() - t0
     t0 = time.perf_counter()
-    probe.bank = make_bank(raw, cfg)
+    probe.bank = make_bank(raw, cfg, sparse_scaling=cfg.camera_key in cfg.sparse_scaling_cameras)
     return probe, {"bank_features_s": t_features, "bank_build_s": time.perf_counter() - t0,
                    "bank_frames": int(len(raw)), "bank_size": len(probe.bank)}
 
 
-def make_bank(raw: torch.Tensor, cfg: TrainDetectorConfig) -> MemoryBank:
+def make_bank(raw: torch.Tensor, cfg: TrainDetectorConfig, sparse_scaling: bool = False) -> MemoryBank:
     """The memory bank of raw features, coreset-reduced when `cfg.bank.coreset_size` caps it."""
     bank_kwargs = dict(index_type=cfg.bank.index, k=cfg.bank.k, ivf_nlist=cfg.bank.ivf_nlist,
-                       ivf_nprobe=cfg.bank.ivf_nprobe, hnsw_m=cfg.bank.hnsw_m)
+                       ivf_nprobe=cfg.bank.ivf_nprobe, hnsw_m=cfg.bank.hnsw_m, sparse_scaling=sparse_scaling)
     if cfg.bank.coreset_size is not None and cfg.bank.coreset_size < len(raw):
         full = MemoryBank.from_raw_features(raw)
         keep = k_center_greedy(full.features, cfg.bank.coreset_size, seed=cfg.seed)
@@ -341,18 +344,20 @@ def _load_rollouts(cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | No
     return frames.select_episodes(successful)
 
 
-def _check_rois(cfg: TrainDetectorConfig) -> None:
-    """Every region of interest is well formed and names a camera of the nominal dataset, so a misspelt
-    key fails here instead of silently training on the whole frame."""
-    if not cfg.camera_rois:
+def _check_camera_options(cfg: TrainDetectorConfig) -> None:
+    """Every region of interest is well formed, and it and `sparse_scaling_cameras` name cameras of the
+    nominal dataset, so a misspelt key fails here instead of silently training without the option."""
+    if not cfg.camera_rois and not cfg.sparse_scaling_cameras:
         return
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     cameras = LeRobotDatasetMetadata(cfg.dataset.repo_id or "local/nominal", root=cfg.dataset.root).camera_keys
-    for key, roi in cfg.camera_rois.items():
-        if key not in cameras:
-            raise KeyError(f"camera_rois names {key!r}, which is not a camera of {cfg.dataset.root or cfg.dataset.repo_id}"
-                           f" (its cameras: {cameras})")
+    for option, keys in (("camera_rois", list(cfg.camera_rois)), ("sparse_scaling_cameras", cfg.sparse_scaling_cameras)):
+        for key in keys:
+            if key not in cameras:
+                raise KeyError(f"{option} names {key!r}, which is not a camera of "
+                               f"{cfg.dataset.root or cfg.dataset.repo_id} (its cameras: {cameras})")
+    for roi in cfg.camera_rois.values():
         validate_roi(roi)
 
 
@@ -360,7 +365,7 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     """Runs the whole pipeline; returns the detector and a report dict (metrics, timings, scores)."""
     if not cfg.dataset.repo_id and not cfg.dataset.root:
         raise ValueError("give the nominal dataset: --dataset.repo_id=local/NAME --dataset.root=DIR")
-    _check_rois(cfg)
+    _check_camera_options(cfg)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(cfg.seed)

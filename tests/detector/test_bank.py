@@ -62,3 +62,30 @@ def test_bank_rejects_wrong_dims_and_empty_features():
         bank.score(torch.randn(2, 4))
     with pytest.raises(ValueError, match="non-empty"):
         MemoryBank(torch.empty(0, 8), torch.zeros(8), torch.ones(8))
+
+
+def test_sparse_scaling_discounts_only_queries_whose_neighbour_lies_where_the_bank_is_sparse():
+    g = torch.Generator().manual_seed(0)
+    dense = torch.randn(400, 2, generator=g) * 0.05  # spacing ~0.005
+    sparse = torch.stack([torch.linspace(5.0, 15.0, 6), torch.zeros(6)], 1)  # spacing 2.0
+    raw = torch.cat([dense, sparse])
+    plain = MemoryBank.from_raw_features(raw)
+    scaled = MemoryBank.from_raw_features(raw, sparse_scaling=True)
+    median = scaled.spacing.median()
+    assert median < 0.1 and scaled.spacing[-6:].min() > 0.5
+    tightest = int(scaled.spacing[:400].argmin())
+    near_dense = raw[tightest : tightest + 1] + torch.tensor([[0.0, 1e-4]])
+    near_sparse = raw[-3:-2] + torch.tensor([[0.0, 0.3]])
+    # Dense regions keep the plain distance; a sparse entry's neighbourhood divides it by spacing / median.
+    torch.testing.assert_close(scaled.score(near_dense), plain.score(near_dense))
+    expected = plain.score(near_sparse) * median / scaled.spacing[-3]
+    torch.testing.assert_close(scaled.score(near_sparse), expected)
+    assert scaled.score(near_sparse) < plain.score(near_sparse)
+    # The stored spacing rebuilds the same bank, and the faiss path gives the same scores.
+    rebuilt = MemoryBank(**{k: v for k, v in scaled.tensors().items()}, sparse_scaling=True)
+    torch.testing.assert_close(rebuilt.score(near_sparse), scaled.score(near_sparse))
+    flat = MemoryBank.from_raw_features(raw, index_type="flat", sparse_scaling=True)
+    torch.testing.assert_close(flat.score(torch.cat([near_dense, near_sparse])),
+                               scaled.score(torch.cat([near_dense, near_sparse])), atol=1e-4, rtol=1e-4)
+    with pytest.raises(ValueError, match="at least 2 entries"):
+        MemoryBank.from_raw_features(raw[:1], sparse_scaling=True)

@@ -156,7 +156,7 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     cfg = draccus.parse(TrainDetectorConfig, args=[
         f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
         f"--camera_keys=[{wrist},{scene}]", f"--camera_rois={{{scene}: [0.5, 0, 1, 1]}}",
-        f"--motion.camera_key={wrist}", "--motion.lag=2",
+        f"--sparse_scaling_cameras=[{wrist}]", f"--motion.camera_key={wrist}", "--motion.lag=2",
         "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
         "--threshold.false_alarm_rate=0.25", "--threshold.start_false_alarm_rate=0.5", "--progress=false",
@@ -175,6 +175,9 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         assert (out / sub / "report.md").is_file() and (out / sub / "config.json").is_file()
     # The scene camera judges its region of interest only, the wrist camera its whole frame.
     assert det.members[scene].roi == (0.5, 0.0, 1.0, 1.0) and det.members[wrist].roi is None
+    # Only the named camera's frame member scales its scores by the bank's spacing, and keeps it on reload.
+    assert [k for k, m in det.members.items() if m.bank.sparse_scaling] == [wrist]
+    assert det.members[wrist].bank.spacing.shape == (len(det.members[wrist].bank),)
     assert "region of interest [0.5, 0.0, 1.0, 1.0]" in (out / "scene" / "report.md").read_text()
     report = json.loads((out / "report.json").read_text())
     members = {k: json.loads((out / sub / "report.json").read_text()) for k, sub in report["members"].items()}
@@ -203,3 +206,5 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         train_multi_camera(replace(cfg, camera_keys=[wrist, wrist]))
     with pytest.raises(KeyError, match="'observation.images.front', which is not a camera"):
         train_multi_camera(replace(cfg, camera_rois={"observation.images.front": [0.5, 0, 1, 1]}))
+    with pytest.raises(KeyError, match="sparse_scaling_cameras names 'observation.images.front'"):
+        train_multi_camera(replace(cfg, sparse_scaling_cameras=["observation.images.front"]))
