@@ -8,6 +8,12 @@ camera_key: observation.images.wrist
 # to 0.77 (bowl upside down 0.58 -> 0.79) in a side-by-side probe. Used when that camera is trained.
 camera_rois:
   observation.images.scene: [0.5, 0.0, 1.0, 1.0]
+# The wrist camera's fast close-up descents are sampled sparsely in the bank, and octo's nominal ones
+# there scored 1.3-1.5x the threshold, raising false alarms that repeated until the budget ran out.
+# Scaling the wrist member's distance by the bank's spacing (MemoryBank) took octo's nominal success
+# with the layer from 89 % to 91 % and under the paper suite from 77 % to 79 % (README). Not for the
+# scene camera: its held-out AUROC fell from 0.81 to 0.59 in a probe.
+sparse_scaling_cameras: [observation.images.wrist]
 device: auto
 # One thread: on a shared 2-core machine a second thread oversubscribes the cores (2.7x slower DINO steps).
 num_threads: 1

@@ -71,6 +71,7 @@ def test_presets_parse_with_draccus():
     cfg = draccus.parse(TrainDetectorConfig, config_path="configs/detector/cpu-small.yaml", args=["--dino.epochs=3"])
     assert cfg.backbone.arch == "resnet18" and cfg.backbone.init == "random" and cfg.dino.epochs == 3
     assert cfg.camera_rois == {"observation.images.scene": [0.5, 0.0, 1.0, 1.0]}
+    assert cfg.sparse_scaling_cameras == ["observation.images.wrist"]
     paper = draccus.parse(TrainDetectorConfig, config_path="configs/detector/paper.yaml", args=[])
     assert paper.backbone.arch == "resnet50" and paper.dino.output_dim == 65536
     assert paper.dino.warmup_teacher_temp != paper.dino.teacher_temp
