@@ -20,7 +20,7 @@ gripper:
 recovery:
   er1_hold_s: 4.5
   # >0: ER1's pause ends once the alarm has been clear this long (s). 0.5 gave octo 78 % under the paper
-  # suite against 77 % and the same nominal episodes (README, "Ending the pause early"): off.
+  # suite against 77 % and the same nominal episodes (README, "Fix 1, ending ER1's pause"): off.
   er1_release_after_clear_s: 0.0
   er2_sigma_d: 0.02
   settle_s: 0.5
