@@ -79,7 +79,6 @@ class MemoryBank:
             if len(self.features) < 2:
                 raise ValueError("sparse_scaling needs a bank of at least 2 entries (each entry's spacing is the "
                                  "distance to its nearest other entry)")
-            # Each entry's distance to its nearest other entry (the first neighbour is the entry itself).
             self.spacing = spacing.float() if spacing is not None else self._nearest_other_distances()
             if self.spacing.shape != (len(self.features),):
                 raise ValueError(f"bank spacing has shape {tuple(self.spacing.shape)}, expected ({len(self.features)},)")
