@@ -114,19 +114,18 @@ class MemoryBank:
         """Distances to the k nearest entries of already-normalised queries: (B, k)."""
         return self.search_with_indices(queries)[0]
 
-    def search_with_indices(self, queries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Distances to the k nearest entries of already-normalised queries and their indices: (B, k) each."""
+    def search_with_indices(self, queries: torch.Tensor, k: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Distances to the k (default: the bank's k) nearest entries of already-normalised queries and
+        their indices: (B, k) each."""
+        k = k or self.k
         if self._faiss_index is None:
-            return knn_search(queries, self.features, self.k, bank_sq_norms=self._sq_norms)
-        d2, index = self._faiss_index.search(np.ascontiguousarray(queries.detach().cpu().numpy(), np.float32), self.k)
+            return knn_search(queries, self.features, k, bank_sq_norms=self._sq_norms)
+        d2, index = self._faiss_index.search(np.ascontiguousarray(queries.detach().cpu().numpy(), np.float32), k)
         return torch.from_numpy(np.sqrt(np.maximum(d2, 0.0))), torch.from_numpy(index)
 
     def _nearest_other_distances(self) -> torch.Tensor:
-        """Each entry's distance to its nearest other entry, through the bank's own index."""
-        if self._faiss_index is None:
-            return knn_distances(self.features, self.features, 2, bank_sq_norms=self._sq_norms)[:, 1]
-        d2, _ = self._faiss_index.search(np.ascontiguousarray(self.features.cpu().numpy(), np.float32), 2)
-        return torch.from_numpy(np.sqrt(np.maximum(d2[:, 1], 0.0)))
+        """Each entry's distance to its nearest other entry (its first neighbour is itself)."""
+        return self.search_with_indices(self.features, k=2)[0][:, 1]
 
     def _build_faiss_index(self):
         import faiss
