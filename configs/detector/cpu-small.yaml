@@ -14,6 +14,16 @@ camera_rois:
 # with the layer from 89 % to 91 % and under the paper suite from 77 % to 79 % (README). Not for the
 # scene camera: its held-out AUROC fell from 0.81 to 0.59 in a probe.
 sparse_scaling_cameras: [observation.images.wrist]
+# Release check (safety_layer/detector/release.py): the wrist member also keeps the frames on which the
+# nominal episodes first open the gripper (action[6] >= 0.5) and the 2 before each, with a level at a 5 %
+# per-episode false-alarm rate over the calibration episodes' releases. The safety layer judges the frame
+# about to let go against it (safety-eval --release_check=false turns that off).
+release:
+  camera_key: observation.images.wrist
+  gripper_action_index: 6
+  open_threshold: 0.5
+  frames_before: 2
+  false_alarm_rate: 0.05
 device: auto
 # One thread: on a shared 2-core machine a second thread oversubscribes the cores (2.7x slower DINO steps).
 num_threads: 1

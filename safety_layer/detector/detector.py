@@ -19,6 +19,7 @@ from safety_layer.detector.preprocess import frames_to_tensor, validate_frames, 
 CONFIG_FILE = "config.json"
 BACKBONE_FILE = "backbone.safetensors"
 BANK_FILE = "bank.safetensors"
+RELEASE_BANK_FILE = "release_bank.safetensors"
 MULTI_CAMERA_FILE = "multi_camera.json"
 FORMAT_VERSION = 1
 
@@ -86,6 +87,9 @@ class AnomalyDetector:
         self.debounce_n, self.debounce_m = debounce_n, debounce_m
         self.batch_size = batch_size
         self.extra = extra or {}
+        # The release check (`safety_layer.detector.release`): a bank of nominal release frames and its level.
+        self.release_bank: MemoryBank | None = None
+        self.release_info: dict | None = None
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}
         # Trace now, so that the first frame at run time is not the one that pays for it.
         self._feature_pass(self._to_tensor(np.zeros((1, *self.frame_hw, 3), np.uint8)))
@@ -136,6 +140,28 @@ class AnomalyDetector:
         """The level an episode's first frames are judged against (`start_conformal_threshold`), if stored."""
         return start_threshold_of(self.threshold_info)
 
+    def set_release_check(self, bank: MemoryBank, info: dict) -> None:
+        """Gives this member a release check: `bank` of release frames, `info["value"]` its level."""
+        if bank.dim != self.feature_dim:
+            raise ValueError(f"release bank feature dim {bank.dim} does not match the detector's {self.feature_dim}")
+        self.release_bank, self.release_info = bank, info
+
+    @property
+    def has_release_check(self) -> bool:
+        return self.release_bank is not None
+
+    def release_scores(self, frames: np.ndarray) -> np.ndarray:
+        """Distance of uint8 (B, H, W, 3) frames to the nearest nominal release frame, float32 (B,)."""
+        if self.release_bank is None:
+            raise ValueError(f"the {self.camera_key} detector has no release check (train it with "
+                             "--release.camera_key=CAMERA)")
+        return self.release_bank.score(self.features(frames)).numpy().astype(np.float32)
+
+    def release_ratio(self, views: dict[str, np.ndarray]) -> float:
+        """One frame's release score over the release level: >= 1 means it does not look like a nominal
+        release (the safety layer's release check)."""
+        return float(self.release_scores(views[self.camera_key])[0] / self.release_info["value"])
+
     @property
     def camera_keys(self) -> tuple[str, ...]:
         return (self.camera_key,)
@@ -172,6 +198,7 @@ class AnomalyDetector:
             "threshold_info": self.threshold_info,
             "debounce": {"n": self.debounce_n, "m": self.debounce_m},
             "bank": self.bank.params(),
+            **({} if self.release_info is None else {"release": self.release_info}),
             **self.extra,
         }
 
@@ -181,6 +208,9 @@ class AnomalyDetector:
         state = {k: v.detach().cpu().contiguous() for k, v in self.backbone.state_dict().items()}
         save_file(state, str(directory / BACKBONE_FILE))
         save_file({k: v.cpu().contiguous() for k, v in self.bank.tensors().items()}, str(directory / BANK_FILE))
+        if self.release_bank is not None:
+            save_file({k: v.cpu().contiguous() for k, v in self.release_bank.tensors().items()},
+                      str(directory / RELEASE_BANK_FILE))
         (directory / CONFIG_FILE).write_text(json.dumps(self.config_dict(), indent=2, default=float))
         return directory
 
@@ -229,10 +259,17 @@ class AnomalyDetector:
         )
         kind_params = {k: cfg[k] for k in cls.kind_params}
         known = {"format_version", "kind", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi",
-                 "feature_dim", "threshold", "threshold_info", "debounce", "bank", *kind_params}
-        return cls(
+                 "feature_dim", "threshold", "threshold_info", "debounce", "bank", "release", *kind_params}
+        det = cls(
             backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
             image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
             debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device, roi=cfg.get("roi"),
             extra={k: v for k, v in cfg.items() if k not in known}, **kind_params,
         )
+        if "release" in cfg:
+            if not (directory / RELEASE_BANK_FILE).is_file():
+                raise FileNotFoundError(f"{config_path} has a release check but {directory / RELEASE_BANK_FILE} "
+                                        "is missing: copy the whole detector directory")
+            release = load_file(str(directory / RELEASE_BANK_FILE))
+            det.set_release_check(MemoryBank(release["features"], release["mean"], release["std"]), cfg["release"])
+        return det

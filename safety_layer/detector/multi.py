@@ -123,6 +123,17 @@ class MultiCameraDetector:
         return NofMDebounce(self.debounce_n, self.debounce_m)
 
     @property
+    def has_release_check(self) -> bool:
+        return any(getattr(det, "has_release_check", False) for det in self.members.values())
+
+    def release_ratio(self, views: dict[str, np.ndarray]) -> float:
+        """The largest release ratio of the members with a release check (>= 1: not a nominal release)."""
+        ratios = [det.release_ratio(views) for det in self.members.values() if getattr(det, "has_release_check", False)]
+        if not ratios:
+            raise ValueError("no member of this detector has a release check")
+        return max(ratios)
+
+    @property
     def start_threshold(self) -> float | None:
         """The combined score's `start` operating point, if stored."""
         return start_threshold_of(self.threshold_info)

@@ -128,6 +128,16 @@ def write_report(report: dict, out: Path, config: dict) -> None:
         if "test_first_frames" in start:
             lines += _table({"first frames": start["test_first_frames"]},
                             ["n_frames", "n_anomalous", "precision", "recall", "false_positive_rate"])
+    if "release_check" in metrics:
+        release = metrics["release_check"]
+        lines += ["", f"Release check (the frame at which the gripper first opens, against {release['bank_size']} "
+                  f"release frames of {release['bank_episodes']} bank episodes): level {release['threshold']:.4g}, "
+                  f"false-alarm rate {release['calibration_false_alarm_rate']:.3f} on "
+                  f"{release['calibration_episodes']} calibration releases"
+                  + ("." if "test_release_frames" not in release else "; on the test episodes' release frames:"), ""]
+        if "test_release_frames" in release:
+            lines += _table({"release frames": release["test_release_frames"]},
+                            ["n_frames", "n_anomalous", "precision", "recall", "false_positive_rate", "auroc"])
     if "test_by_candidate" in metrics:
         lines += ["", "Every candidate on the held-out frames (TNR on the nominal calibration rollouts):", ""]
         rows = {}

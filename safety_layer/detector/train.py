@@ -29,6 +29,7 @@ from safety_layer.detector.multi import (
     motion_member_name,
 )
 from safety_layer.detector.preprocess import crop_roi, validate_roi
+from safety_layer.detector.release import ReleaseCheckConfig, fit_release_check
 from safety_layer.detector.threshold import (
     ThresholdResult,
     conformal_threshold,
@@ -132,6 +133,7 @@ class TrainDetectorConfig:
     bank: BankConfig = field(default_factory=BankConfig)
     threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
+    release: ReleaseCheckConfig = field(default_factory=ReleaseCheckConfig)
     # Also evaluate the same backbone without DINO fine-tuning, to measure what fine-tuning buys.
     compare_without_finetuning: bool = True
     device: str = "auto"
@@ -347,12 +349,14 @@ def _load_rollouts(cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | No
 def _check_camera_options(cfg: TrainDetectorConfig) -> None:
     """Every region of interest is well formed, and it and `sparse_scaling_cameras` name cameras of the
     nominal dataset, so a misspelt key fails here instead of silently training without the option."""
-    if not cfg.camera_rois and not cfg.sparse_scaling_cameras:
+    release_cameras = [] if cfg.release.camera_key is None else [cfg.release.camera_key]
+    if not cfg.camera_rois and not cfg.sparse_scaling_cameras and not release_cameras:
         return
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     cameras = LeRobotDatasetMetadata(cfg.dataset.repo_id or "local/nominal", root=cfg.dataset.root).camera_keys
-    for option, keys in (("camera_rois", list(cfg.camera_rois)), ("sparse_scaling_cameras", cfg.sparse_scaling_cameras)):
+    for option, keys in (("camera_rois", list(cfg.camera_rois)), ("sparse_scaling_cameras", cfg.sparse_scaling_cameras),
+                         ("release.camera_key", release_cameras)):
         for key in keys:
             if key not in cameras:
                 raise KeyError(f"{option} names {key!r}, which is not a camera of "
@@ -425,6 +429,10 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     det, bank_timings = build_detector(backbone, cfg, bank_frames, frame_hw, device)
     timings.update(bank_timings)
     evaluation = evaluate(det, cfg, calibration, val_fit, val_test)
+    if cfg.release.camera_key == cfg.camera_key:
+        t0 = time.perf_counter()
+        evaluation["metrics"]["release_check"] = fit_release_check(det, train, calibration, cfg.release, val_test)
+        timings["release_check_s"] = time.perf_counter() - t0
     timings["total_train_s"] = time.perf_counter() - t_start
     timings["single_frame_fps"] = single_frame_fps(det, nominal.frames[0])
     report["test_source"] = (f"labelled test dataset {cfg.test.root or cfg.test.repo_id}" if test is not None

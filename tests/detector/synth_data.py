@@ -74,7 +74,8 @@ def make_synthetic_dataset(
                 "observation.images.wrist": wrist,
                 "observation.images.scene": nominal_frame(rng, pose * 0.3),
                 "observation.state": rng.normal(size=14).astype(np.float32),
-                "action": rng.normal(size=7).astype(np.float32),
+                # The gripper (action[6], as in the bowl scene) opens over the last 3 frames.
+                "action": np.append(rng.normal(size=6), float(t >= episode_len - 3)).astype(np.float32),
                 "next.success": np.array([t == episode_len - 1]),
                 "safety.anomaly": np.array([active]),
                 "safety.anomaly_type": np.array([type_id if active else 0], dtype=np.int64),

@@ -158,6 +158,7 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
         f"--camera_keys=[{wrist},{scene}]", f"--camera_rois={{{scene}: [0.5, 0, 1, 1]}}",
         f"--sparse_scaling_cameras=[{wrist}]", f"--motion.camera_key={wrist}", "--motion.lag=2",
+        f"--release.camera_key={wrist}", "--release.gripper_action_index=6", "--release.false_alarm_rate=0.5",
         "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
         "--threshold.false_alarm_rate=0.25", "--threshold.start_false_alarm_rate=0.5", "--progress=false",
@@ -180,6 +181,9 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     assert [k for k, m in det.members.items() if m.bank.sparse_scaling] == [wrist]
     assert det.members[wrist].bank.spacing.shape == (len(det.members[wrist].bank),)
     assert "region of interest [0.5, 0.0, 1.0, 1.0]" in (out / "scene" / "report.md").read_text()
+    # Only the named camera keeps a release bank: the 3 bank episodes' first open frame and the 2 before each.
+    assert [k for k, m in det.members.items() if m.has_release_check] == [wrist] and det.has_release_check
+    assert len(det.members[wrist].release_bank) == 9 and "Release check" in (out / "wrist" / "report.md").read_text()
     report = json.loads((out / "report.json").read_text())
     members = {k: json.loads((out / sub / "report.json").read_text()) for k, sub in report["members"].items()}
     # Each camera's unit is its own conformal threshold; the combination is calibrated on the same frames.
@@ -201,6 +205,9 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     expected = np.max([det.members[k].score(views[k]) / det.normalizers[k] for k in (wrist, scene)]
                       + [motion.score(views[wrist]) / det.normalizers[wrist_motion]], axis=0)
     np.testing.assert_allclose(combined, expected, rtol=1e-6)
+    one = {k: v[:1] for k, v in views.items()}
+    level = det.members[wrist].release_info["value"]
+    assert det.release_ratio(one) == pytest.approx(det.members[wrist].release_scores(one[wrist])[0] / level)
     with pytest.raises(ValueError, match="must be one of camera_keys"):
         train_multi_camera(replace(cfg, motion=replace(cfg.motion, camera_key="observation.images.front")))
     with pytest.raises(ValueError, match="needs >= 2 distinct cameras"):
@@ -209,3 +216,5 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         train_multi_camera(replace(cfg, camera_rois={"observation.images.front": [0.5, 0, 1, 1]}))
     with pytest.raises(KeyError, match="sparse_scaling_cameras names 'observation.images.front'"):
         train_multi_camera(replace(cfg, sparse_scaling_cameras=["observation.images.front"]))
+    with pytest.raises(KeyError, match="release.camera_key names 'observation.images.front'"):
+        train_multi_camera(replace(cfg, release=replace(cfg.release, camera_key="observation.images.front")))
