@@ -25,13 +25,17 @@ from safety_layer.recovery.success_model import SuccessModel
 
 # How a step's event begins when the start check raised the alarm.
 START_CHECK_EVENT = "start check"
+# How a step's event begins when the release check stopped the gripper from opening.
+RELEASE_CHECK_EVENT = "release check"
 
 
 @runtime_checkable
 class AnomalyScorer(Protocol):
     """The detector interface the layer relies on (`safety_layer.detector.AnomalyDetector` and
     `MultiCameraDetector` fit it). A scorer may also have `start_threshold` (float or None), the level
-    of the layer's start check; one without it is judged by `threshold` alone."""
+    of the layer's start check; one without it is judged by `threshold` alone. One with
+    `has_release_check` true also has `release_ratio(views) -> float`, the release check's score over
+    its level (>= 1: the view does not look like a nominal release)."""
 
     camera_keys: tuple[str, ...]
     threshold: float
@@ -89,6 +93,12 @@ class SafetyLayerConfig:
     # level cannot clear on a layout that is merely unusual, which no recovery changes. No effect with a
     # detector that stores no start level.
     start_check: bool = True
+    # Release check: when the (filtered) gripper command is about to open, the frame is also judged
+    # against the frames at which nominal executions opened it (`safety_layer.detector.release`); at or
+    # over that level the gripper stays closed, the arm holds still and the ladder starts on the alarm.
+    # Letting go cannot be undone, and a bowl moved during the transport looks nominal to the all-frames
+    # bank until the apple lies on the table. No effect with a detector that has no release check.
+    release_check: bool = True
 
     def __post_init__(self):
         if self.detection_stride < 1:
@@ -113,6 +123,7 @@ class StepRecord:
     executed_action: list[float] = field(default_factory=list)
     gripper_raw: float = math.nan
     gripper_filtered: float = math.nan
+    release_ratio: float = math.nan  # the release check's score over its level, on a step about to let go
     event: str = ""
     fail_safe: str = ""
     layer_s: float = 0.0  # the monitor's own compute (scoring, ladder, filter)
@@ -147,6 +158,9 @@ class SafetyMonitor:
         self._pending: StepRecord | None = None
         self._ladder_translation: np.ndarray | None = None
         self._starting = True  # until the policy first drives the arm (the start check's phase)
+        self._views: dict[str, np.ndarray] | None = None  # the frames observe() judged, for the release check
+        self._release_alarm = False  # the release check stopped the last step; the ladder starts on this one
+        self._executed_gripper = self.gripper.current
 
     def reset(self, gripper_prefill: float | None = None, episode_seed: int | None = None) -> None:
         """Starts a new episode (the ladder's per-stage counters keep accumulating); `episode_seed` seeds
@@ -159,6 +173,8 @@ class SafetyMonitor:
         self.records = []
         self._pending = None
         self._starting = True
+        self._views, self._release_alarm = None, False
+        self._executed_gripper = self.gripper.current
 
     @property
     def start_level(self) -> float | None:
@@ -166,6 +182,11 @@ class SafetyMonitor:
         if self.ladder is None or not self.config.start_check:
             return None
         return getattr(self.detector, "start_threshold", None)
+
+    @property
+    def release_check_on(self) -> bool:
+        return (self.ladder is not None and self.config.release_check
+                and getattr(self.detector, "has_release_check", False))
 
     @property
     def budget_spent(self) -> bool:
@@ -178,7 +199,7 @@ class SafetyMonitor:
         start = time.perf_counter()
         step = len(self.records)
         record = StepRecord(step=step, sim_time=step / self.layout.fps)
-        self._pending, self._ladder_translation = record, None
+        self._pending, self._ladder_translation, self._views = record, None, None
         if self.budget_spent:
             record.fail_safe = f"episode budget h_max={self.config.max_episode_steps} spent"
             record.event = f"{record.fail_safe} -> hold still"
@@ -214,11 +235,17 @@ class SafetyMonitor:
                 start_level is not None and record.score >= start_level)
         else:
             record.anomaly = False
-        decision = self.ladder.step(ee_pos, record.anomaly)
+        release_alarm, self._release_alarm = self._release_alarm, False
+        record.anomaly = record.anomaly or release_alarm
+        # A release stopped again after a hand-back goes up the ladder: pausing once more at the same spot
+        # would only stop it again.
+        decision = self.ladder.step(ee_pos, record.anomaly, recurring=release_alarm)
         record.stage, record.stage_name = int(decision.stage), decision.stage.name
         record.event = decision.event
         if start_level is not None and record.anomaly:  # the idle ladder has just started on it
             record.event = f"{START_CHECK_EVENT} (level {start_level:.3f}): {decision.event}"
+        elif release_alarm:
+            record.event = f"{RELEASE_CHECK_EVENT} alarm: {decision.event}"
         if decision.translation is None:
             self._starting = False  # the policy drives from this step on
         if decision.reset_policy and self.on_policy_reset is not None:
@@ -236,9 +263,10 @@ class SafetyMonitor:
 
     def _observe_unscored(self, observation: dict) -> str | None:
         """A skipped frame is still checked and handed to the detector's history; the problem, if any."""
-        views, problem = self._views(observation)
+        views, problem = self._camera_views(observation)
         if problem is not None:
             return problem
+        self._views = views
         try:
             self.detector.observe(views)
         except Exception as error:  # a detector that cannot keep its history cannot judge the next frame
@@ -266,7 +294,7 @@ class SafetyMonitor:
             return None, "non-finite EE position"
         return ee_pos, None
 
-    def _views(self, observation: dict) -> tuple[dict[str, np.ndarray], str | None]:
+    def _camera_views(self, observation: dict) -> tuple[dict[str, np.ndarray], str | None]:
         """Every camera the detector judges, as uint8 (1, H, W, 3); the first problem found, if any."""
         views = {}
         for key in self.detector.camera_keys:
@@ -304,9 +332,10 @@ class SafetyMonitor:
         return np.round(frame * 255.0).astype(np.uint8), None
 
     def _score(self, observation: dict, record: StepRecord) -> tuple[float, str | None]:
-        views, problem = self._views(observation)
+        views, problem = self._camera_views(observation)
         if problem is not None:
             return math.nan, problem
+        self._views = views
         start = time.perf_counter()
         try:
             by_camera = self.detector.score_views(views)
@@ -366,14 +395,44 @@ class SafetyMonitor:
                 if self.config.gripper.enabled:
                     executed[gripper_index] = self.gripper(record.gripper_raw)
                 record.event = record.event or "policy action executed"
+                if self._lets_go(float(executed[gripper_index])):
+                    executed = self._check_release(record, executed)
         if record.fail_safe and not record.event:
             record.event = f"{record.fail_safe} -> hold still"
-        record.gripper_filtered = float(executed[gripper_index])
+        record.gripper_filtered = self._executed_gripper = float(executed[gripper_index])
         record.executed_action = executed.tolist()
         record.layer_s += time.perf_counter() - start
         self.records.append(record)
         out = torch.from_numpy(executed)[None]
         return out.to(policy_action.device) if policy_action is not None else out
+
+
+    def _lets_go(self, gripper_command: float) -> bool:
+        """Whether this command opens a gripper the last executed action kept closed."""
+        open_from = self.config.gripper.open_threshold
+        return self.release_check_on and gripper_command >= open_from > self._executed_gripper
+
+    def _check_release(self, record: StepRecord, executed: np.ndarray) -> np.ndarray:
+        """The action to execute on a step about to let go: as decided when the frame looks like a nominal
+        release, else (or when the check cannot judge it) hold still with the gripper kept closed."""
+        try:
+            record.release_ratio = float(self.detector.release_ratio(self._views))
+            problem = None if math.isfinite(record.release_ratio) else f"release check returned {record.release_ratio}"
+        except Exception as error:  # a release that cannot be judged does not happen
+            problem = f"release check raised {type(error).__name__}: {error}"
+        if problem is None and record.release_ratio < 1.0:
+            record.event += f"; {RELEASE_CHECK_EVENT} passed (ratio {record.release_ratio:.2f})"
+            return executed
+        self.gripper.reset(prefill=self._executed_gripper)  # the filter's open votes no longer stand
+        if problem is not None:
+            record.fail_safe = problem
+            record.event = f"{problem} -> hold still, gripper kept closed"
+        else:
+            self._release_alarm = True
+            record.anomaly = True
+            record.event = (f"{RELEASE_CHECK_EVENT} (ratio {record.release_ratio:.2f} >= 1): not a nominal release "
+                            "-> keep the gripper closed, hold still")
+        return self.hold_action()
 
 
 class SafetyLayer:

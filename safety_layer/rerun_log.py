@@ -32,7 +32,8 @@ def make_blueprint(camera_keys: list[str]) -> rrb.Blueprint:
             rrb.Vertical(*cameras, rrb.TextLogView(origin="events", name="decisions")),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="anomaly score vs threshold",
-                                   contents=["safety/score", "safety/threshold", "safety/camera_score/**"]),
+                                   contents=["safety/score", "safety/threshold", "safety/camera_score/**",
+                                             "safety/release_ratio"]),
                 rrb.TimeSeriesView(name="alarm, recovery stage, ground truth",
                                    contents=["safety/anomaly", "safety/recovery_stage", "env/anomaly"]),
                 rrb.TimeSeriesView(name="action: policy vs executed", contents=["action/**"]),
@@ -58,6 +59,7 @@ class EpisodeRecorder:
         static = {
             "safety/score": rr.SeriesLines(names="score", colors=[230, 120, 20]),
             "safety/threshold": rr.SeriesLines(names="threshold", colors=[200, 30, 30]),
+            "safety/release_ratio": rr.SeriesPoints(names="release check (score / level)", colors=[40, 110, 220]),
             "safety/anomaly": rr.SeriesLines(names="alarm"),
             "safety/recovery_stage": rr.SeriesLines(names="stage (0 none, 1 ER1, 2 ER2, 3 ER3, 4 give up)"),
             "env/anomaly": rr.SeriesLines(names="ground-truth anomaly"),
@@ -83,6 +85,8 @@ class EpisodeRecorder:
             rec.log(f"safety/camera_score/{key.rsplit('.', 1)[-1]}", rr.Scalars(score))
         if not math.isnan(record.threshold):
             rec.log("safety/threshold", rr.Scalars(record.threshold))
+        if not math.isnan(record.release_ratio):
+            rec.log("safety/release_ratio", rr.Scalars(record.release_ratio))
         rec.log("safety/anomaly", rr.Scalars(float(record.anomaly)))
         rec.log("safety/recovery_stage", rr.Scalars(float(record.stage)))
         if record.policy_action is not None:

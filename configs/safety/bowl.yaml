@@ -55,3 +55,7 @@ clear_threshold_fraction: 1.0
 # Start check: the first frame also raises the alarm alone when it reaches the detector's `start` level (a
 # quantile of held-out nominal episodes' first frames); safety-eval --start_check=false turns it off.
 start_check: true
+# Release check: the frame on which the gripper is about to open is also judged against nominal release
+# frames (a detector trained with --release.camera_key); unlike them, the gripper stays closed and the
+# alarm rises. safety-eval --release_check=false turns it off.
+release_check: true

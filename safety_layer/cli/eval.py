@@ -76,6 +76,9 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # Let the first frame raise the alarm alone at the detector's `start` level (the preset's `start_check`,
     # default true; no effect with a detector that stores none).
     start_check: bool | None = None
+    # Keep the gripper closed and raise the alarm when the frame about to let go is unlike nominal releases
+    # (the preset's `release_check`, default true; no effect with a detector trained without one).
+    release_check: bool | None = None
     # Reseed torch, numpy and random with each episode's seed (--seed + episode index, the env's seed too)
     # at its start. A stochastic policy (octo's diffusion head) then replays an episode the same whatever
     # ran before it, so conditions pair episode by episode: with and without the layer, an episode only
@@ -201,6 +204,9 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "anomaly_types": sorted(types), "gt_anomalous": onset is not None, "gt_onset_step": onset,
         "first_alarm_step": first_alarm, "detection_delay_steps": delay,
         "start_check_alarm": any(r.event.startswith(START_CHECK_EVENT) for r in records),
+        # Steps about to let go that the release check judged, and those it stopped (ratio >= 1).
+        "release_checks": sum(math.isfinite(r.release_ratio) for r in records),
+        "release_check_alarms": sum(r.release_ratio >= 1.0 for r in records),
         # An anomaly that starts after the gripper first opened came too late for any recovery: the
         # object was let go on a frame that showed nothing wrong.
         "first_release_step": first_release,
@@ -255,6 +261,7 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
         "anomalies_after_release": _rate(len(anomalous) - len(before_release), len(anomalous)),
         "success_anomaly_before_release": _rate(sum(e["success"] for e in before_release), len(before_release)),
         "gave_up_episodes": sum(e["gave_up"] for e in episodes),
+        "release_check_alarms": sum(e["release_check_alarms"] for e in episodes),
         "fail_safe_steps": sum(e["fail_safe_steps"] for e in episodes),
         # Per step the policy acted: the wall time the layer adds to the policy's own step (with
         # concurrent detection the scoring overlaps the policy) and the monitor's own compute time.
@@ -349,6 +356,8 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         layer_cfg = replace(layer_cfg, recovery=replace(layer_cfg.recovery, hand_back_from_start=cfg.hand_back_from_start))
     if cfg.start_check is not None:
         layer_cfg = replace(layer_cfg, start_check=cfg.start_check)
+    if cfg.release_check is not None:
+        layer_cfg = replace(layer_cfg, release_check=cfg.release_check)
     success_model = None
     if cfg.safety and detector is None:
         from safety_layer.detector import load_detector

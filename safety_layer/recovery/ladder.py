@@ -184,7 +184,10 @@ class RecoveryLadder:
         bound = self.layout.max_translation_per_step
         return np.clip(error, -bound, bound)
 
-    def step(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
+    def step(self, ee_pos: np.ndarray, alarm: bool, recurring: bool = False) -> LadderDecision:
+        """`recurring`: an alarm that is the same anomaly back whenever a stage has handed back in this
+        episode, however long ago (the release check's: the policy has come back to let go where it was
+        stopped), so it goes on from the next stage as `recurrence_s` does."""
         ee_pos = np.asarray(ee_pos, dtype=np.float64)
         if self.stage == Stage.GIVE_UP:
             return self._given_up(ee_pos, alarm)
@@ -192,8 +195,8 @@ class RecoveryLadder:
             if not alarm:
                 self._steps_since_hand_back += 1
                 return LadderDecision(Stage.NONE, None)
-            recurs = (self._last_cleared is not None
-                      and self._steps_since_hand_back < round(self.config.recurrence_s * self.layout.fps))
+            recurs = self._last_cleared is not None and (
+                recurring or self._steps_since_hand_back < round(self.config.recurrence_s * self.layout.fps))
             if recurs:
                 event = (f"anomaly back {self._steps_since_hand_back} steps after {self._last_cleared.name} "
                          "handed back -> " + self._start(self._next_stage(self._last_cleared), ee_pos))

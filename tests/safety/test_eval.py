@@ -202,6 +202,24 @@ def test_anomalies_that_begin_after_the_gripper_opened_are_counted_apart():
     assert "success on the other 2: 50.0%" in markdown_tables([info])
 
 
+def test_release_checks_and_the_releases_they_stopped_are_counted_per_episode_and_in_all():
+    def episode(ratios):
+        records = [StepRecord(step=i, sim_time=i / 10, release_ratio=r) for i, r in enumerate(ratios)]
+        n = len(records)
+        return episode_metrics(records, [False] * n, set(), [0.0] * n, True, 0, None, {}, [False] * n)
+
+    episodes = [episode([float("nan"), 1.3, float("nan"), 0.8]), episode([float("nan")] * 3), episode([1.0])]
+    assert [(e["release_checks"], e["release_check_alarms"]) for e in episodes] == [(2, 1), (0, 0), (1, 1)]
+    assert safety_metrics(episodes, ladder=None)["release_check_alarms"] == 2
+
+
+@pytest.mark.parametrize("release_check", ["true", "false"])
+def test_eval_release_check_flag_overrides_the_preset(monkeypatch, tmp_path, release_check):
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", f"--release_check={release_check}",
+                      detector=BrightnessScorer(threshold=0.9))
+    assert info["safety"]["layer_config"]["release_check"] is (release_check == "true")
+
+
 def test_wilson_interval_known_values():
     lo, hi = wilson_interval(28, 50)
     assert lo == pytest.approx(0.4231, abs=1e-3) and hi == pytest.approx(0.6882, abs=1e-3)

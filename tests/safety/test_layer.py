@@ -338,3 +338,74 @@ def test_a_multi_camera_detector_holds_still_when_any_camera_is_missing(obs):
     action = layer.select_action(obs)
     assert "missing camera observation.images.scene" in layer.records[-1].fail_safe
     assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
+
+
+class ReleaseCheckedScorer(BrightnessScorer):
+    """A nominal-looking scorer with a release check whose ratios follow a script (or raise)."""
+
+    has_release_check = True
+
+    def __init__(self, ratios, **kw):
+        super().__init__(threshold=0.9, **kw)
+        self.ratios = iter(ratios)
+
+    def release_ratio(self, views):
+        assert views[self.camera_key].shape == (1, 16, 16, 3)
+        ratio = next(self.ratios)
+        if isinstance(ratio, Exception):
+            raise ratio
+        return ratio
+
+
+def run_gripper_script(layer, obs, gripper_commands):
+    """Drives the monitor with policy actions that stand still and command the gripper as scripted."""
+    monitor = layer.monitor
+    monitor.reset()
+    for command in gripper_commands:
+        policy_action = torch.tensor([[0.0, 0.0, 0.0, command]]) if monitor.observe(dict(obs)) else None
+        monitor.decide(policy_action)
+    return monitor.records
+
+
+@pytest.mark.parametrize("release_check", [True, False])
+def test_a_release_unlike_nominal_ones_keeps_the_gripper_closed_and_starts_the_ladder(obs, release_check):
+    # The policy says open from step 2 on; 3 of 5 votes open the filter on step 4, where the check runs.
+    layer = make_layer(ReleaseCheckedScorer([1.6]), release_check=release_check)
+    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 6)
+    executed = [r.gripper_filtered for r in records]
+    if not release_check:
+        assert executed == [0.0] * 4 + [1.0] * 4 and all(np.isnan(r.release_ratio) for r in records)
+        return
+    assert executed == [0.0] * 8  # never let go: the ladder holds from the next step on
+    stopped = records[4]
+    assert stopped.release_ratio == 1.6 and stopped.anomaly and stopped.policy_action[3] == 1.0
+    assert stopped.event.startswith("release check (ratio 1.60 >= 1)") and stopped.stage_name == "NONE"
+    assert records[5].stage_name == "ER1" and records[5].event.startswith("release check alarm: anomaly -> ER1")
+    assert all(r.stage_name == "ER1" and r.policy_action is None for r in records[5:])
+
+
+def test_a_release_stopped_again_after_a_hand_back_goes_up_the_ladder(obs):
+    # ER1 (steps 5-15) clears and hands back in place on step 16; the policy still says open, the
+    # filter's votes start over, and step 18 is stopped again: the ladder goes on with ER2, not ER1.
+    layer = make_layer(ReleaseCheckedScorer([1.6, 1.6]))
+    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 18)
+    assert [r.stage_name for r in records[5:17]] == ["ER1"] * 11 + ["NONE"]
+    assert records[18].release_ratio == 1.6 and records[18].gripper_filtered == 0.0
+    assert records[19].stage_name == "ER2"
+    assert records[19].event.startswith("release check alarm: anomaly back 2 steps after ER1 handed back -> ER2")
+
+
+def test_a_nominal_release_lets_go_and_an_unjudgeable_one_holds_still(obs):
+    layer = make_layer(ReleaseCheckedScorer([0.7]))
+    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 4)
+    assert [r.gripper_filtered for r in records] == [0.0] * 4 + [1.0] * 2
+    assert records[4].event.endswith("release check passed (ratio 0.70)") and not records[4].anomaly
+    assert all(np.isnan(r.release_ratio) for r in records[5:])  # checked once, when it opens
+    # A check that fails holds still with the gripper closed; the filter starts over, so the next open
+    # command needs 3 votes again (steps 5-7) and is checked again.
+    layer = make_layer(ReleaseCheckedScorer([RuntimeError("stale frame"), 0.7]))
+    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 7)
+    assert records[4].fail_safe == "release check raised RuntimeError: stale frame"
+    assert records[4].executed_action == [0.0, 0.0, 0.0, 0.0] and records[5].stage_name == "NONE"
+    assert [r.gripper_filtered for r in records] == [0.0] * 7 + [1.0] * 2
+    assert records[7].release_ratio == 0.7
