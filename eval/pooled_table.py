@@ -26,7 +26,10 @@ ROWS = [("nominal", "Nominal, without the layer", None),
         ("paper_with", "`paper` anomalies, with the layer", None),
         ("nominal_with", "Nominal, with the layer", None),
         ("paper_without", "`paper`, anomaly began before the gripper opened, without the layer", _before_release),
-        ("paper_with", "`paper`, anomaly began before the gripper opened, with the layer", _before_release)]
+        ("paper_with", "`paper`, anomaly began before the gripper opened, with the layer", _before_release),
+        # eval/release_counterfactual.py's: the same runs with the release check off
+        ("paper_with_no_release_check", "`paper` anomalies, with the layer, release check off", None),
+        ("nominal_with_no_release_check", "Nominal, with the layer, release check off", None)]
 
 
 def main() -> None:
@@ -51,14 +54,17 @@ def main() -> None:
             k, n = sum(e["success"] for e in episodes), len(episodes)
             k_all, n_all = k_all + k, n_all + n
             cells.append(f"{100 * k / n:.0f} %" if counts is None else f"{100 * k / n:.0f} % ({n} ep.)")
-        lo, hi = (100 * b for b in wilson_interval(k_all, n_all)) if n_all else (float("nan"),) * 2
-        pooled = f"**{100 * k_all / n_all:.0f} %** [{lo:.0f}, {hi:.0f}] ({n_all} ep.)" if n_all else "-"
+        if not n_all:
+            continue  # a condition none of the seed sets ran
+        lo, hi = (100 * b for b in wilson_interval(k_all, n_all))
+        pooled = f"**{100 * k_all / n_all:.0f} %** [{lo:.0f}, {hi:.0f}] ({n_all} ep.)"
         print(f"| {label} | {' | '.join(cells)} | {pooled} |")
     print_paired(seed_dirs)
 
 
 # (without the layer, with it): the comparisons that pair episode by episode
-PAIRS = [("nominal", "nominal_with"), ("paper_without", "paper_with")]
+PAIRS = [("nominal", "nominal_with"), ("paper_without", "paper_with"),
+         ("nominal_with_no_release_check", "nominal_with"), ("paper_with_no_release_check", "paper_with")]
 
 
 def print_paired(seed_dirs: list[Path]) -> None:

@@ -406,7 +406,6 @@ class SafetyMonitor:
         out = torch.from_numpy(executed)[None]
         return out.to(policy_action.device) if policy_action is not None else out
 
-
     def _lets_go(self, gripper_command: float) -> bool:
         """Whether this command opens a gripper the last executed action kept closed."""
         open_from = self.config.gripper.open_threshold
