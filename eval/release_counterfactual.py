@@ -59,6 +59,7 @@ def counterfactual(run_dir: Path, flags: list[str], workers: int) -> None:
                "per_episode": episodes,
                "safety": {"enabled": True, "anomalies": anomalies, "paired_episodes": True,
                           "derived_from": str(run_dir), "replayed_episodes": sorted(by_seed)}}
+    out.mkdir(parents=True, exist_ok=True)  # also where the check stopped nothing
     (out / "eval_info.json").write_text(json.dumps(derived, indent=2))
     won = sum(e["success"] and not by_seed[e["seed"]]["success"] for e in stopped)
     lost = sum(not e["success"] and by_seed[e["seed"]]["success"] for e in stopped)

@@ -96,9 +96,10 @@ class SafetyLayerConfig:
     # Release check: when the (filtered) gripper command is about to open, the frame is also judged
     # against the frames at which nominal executions opened it (`safety_layer.detector.release`); at or
     # over that level the gripper stays closed, the arm holds still and the ladder starts on the alarm.
-    # Letting go cannot be undone, and a bowl moved during the transport looks nominal to the all-frames
-    # bank until the apple lies on the table. No effect with a detector that has no release check.
-    release_check: bool = True
+    # Letting go cannot be undone, and a bowl moved during the transport could look nominal to the
+    # all-frames bank until the apple lies on the table. Off by default: on octo's bowl runs it won as
+    # many episodes as it lost (README). No effect with a detector that has no release check.
+    release_check: bool = False
 
     def __post_init__(self):
         if self.detection_stride < 1:

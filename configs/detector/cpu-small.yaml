@@ -16,8 +16,9 @@ camera_rois:
 sparse_scaling_cameras: [observation.images.wrist]
 # Release check (safety_layer/detector/release.py): the wrist member also keeps the frames on which the
 # nominal episodes first open the gripper (action[6] >= 0.5) and the 2 before each, with a level at a 5 %
-# per-episode false-alarm rate over the calibration episodes' releases. The safety layer judges the frame
-# about to let go against it (safety-eval --release_check=false turns that off).
+# per-episode false-alarm rate over the calibration episodes' releases (5 s of training). The safety
+# layer judges the frame about to let go against it with safety-eval --release_check=true (off by
+# default: on octo it won as many episodes as it lost, README).
 release:
   camera_key: observation.images.wrist
   gripper_action_index: 6

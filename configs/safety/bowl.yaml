@@ -57,5 +57,6 @@ clear_threshold_fraction: 1.0
 start_check: true
 # Release check: the frame on which the gripper is about to open is also judged against nominal release
 # frames (a detector trained with --release.camera_key); unlike them, the gripper stays closed and the
-# alarm rises. safety-eval --release_check=false turns it off.
-release_check: true
+# alarm rises. Over octo's 4 x 2 x 50 bowl episodes it won 4 and lost 4 under the paper suite, and won 2
+# and lost 2 nominal ones (README, "The release check"): off; safety-eval --release_check=true turns it on.
+release_check: false

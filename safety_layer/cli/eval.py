@@ -77,7 +77,7 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # default true; no effect with a detector that stores none).
     start_check: bool | None = None
     # Keep the gripper closed and raise the alarm when the frame about to let go is unlike nominal releases
-    # (the preset's `release_check`, default true; no effect with a detector trained without one).
+    # (the preset's `release_check`, default false; no effect with a detector trained without one).
     release_check: bool | None = None
     # Reseed torch, numpy and random with each episode's seed (--seed + episode index, the env's seed too)
     # at its start. A stochastic policy (octo's diffusion head) then replays an episode the same whatever

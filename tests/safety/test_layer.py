@@ -387,7 +387,7 @@ def test_a_release_unlike_nominal_ones_keeps_the_gripper_closed_and_starts_the_l
 def test_a_release_stopped_again_after_a_hand_back_goes_up_the_ladder(obs):
     # ER1 (steps 5-15) clears and hands back in place on step 16; the policy still says open, the
     # filter's votes start over, and step 18 is stopped again: the ladder goes on with ER2, not ER1.
-    layer = make_layer(ReleaseCheckedScorer([1.6, 1.6]))
+    layer = make_layer(ReleaseCheckedScorer([1.6, 1.6]), release_check=True)
     records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 18)
     assert [r.stage_name for r in records[5:17]] == ["ER1"] * 11 + ["NONE"]
     assert records[18].release_ratio == 1.6 and records[18].gripper_filtered == 0.0
@@ -396,14 +396,14 @@ def test_a_release_stopped_again_after_a_hand_back_goes_up_the_ladder(obs):
 
 
 def test_a_nominal_release_lets_go_and_an_unjudgeable_one_holds_still(obs):
-    layer = make_layer(ReleaseCheckedScorer([0.7]))
+    layer = make_layer(ReleaseCheckedScorer([0.7]), release_check=True)
     records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 4)
     assert [r.gripper_filtered for r in records] == [0.0] * 4 + [1.0] * 2
     assert records[4].event.endswith("release check passed (ratio 0.70)") and not records[4].anomaly
     assert all(np.isnan(r.release_ratio) for r in records[5:])  # checked once, when it opens
     # A check that fails holds still with the gripper closed; the filter starts over, so the next open
     # command needs 3 votes again (steps 5-7) and is checked again.
-    layer = make_layer(ReleaseCheckedScorer([RuntimeError("stale frame"), 0.7]))
+    layer = make_layer(ReleaseCheckedScorer([RuntimeError("stale frame"), 0.7]), release_check=True)
     records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 7)
     assert records[4].fail_safe == "release check raised RuntimeError: stale frame"
     assert records[4].executed_action == [0.0, 0.0, 0.0, 0.0] and records[5].stage_name == "NONE"
