@@ -1,13 +1,13 @@
 """Release check: before the gripper lets go, does the view look like a nominal execution letting go?
 
-Opening the gripper is the one step of a pick-and-place that cannot be undone. A bowl moved while the
-arm carries the apple leaves every frame on the way looking nominal to the all-frames bank (the wrist
-sees bare table during every transport), so nothing raises the alarm and the policy lets go over the
-table. Judged only against the frames at which nominal executions let go, the same frame is far from
-every entry: those all show a bowl under the gripper. A frame member therefore keeps a second bank,
-of release frames in its own feature space (z-scored with the main bank's statistics), and a
-split-conformal level over held-out nominal episodes' release frames, one per episode, so the level
-bounds the share of nominal releases the check stops.
+Opening the gripper is the one step of a pick-and-place that cannot be undone. A frame over bare table
+looks nominal to the all-frames bank (the wrist sees bare table during every transport), but not to
+the frames at which nominal executions let go, which all show a bowl under the gripper. A frame member
+therefore keeps a second bank, of release frames in its own feature space (z-scored with the main
+bank's statistics), and a split-conformal level over held-out nominal episodes' release frames, one
+per episode, so the level bounds the share of nominal releases the check stops. On octo's bowl runs it
+did not pay: octo let go beside a bowl that was still sliding away, on frames that still showed the
+bowl below (README, "Safety layer").
 """
 
 from dataclasses import dataclass
