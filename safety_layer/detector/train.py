@@ -347,8 +347,9 @@ def _load_rollouts(cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | No
 
 
 def _check_camera_options(cfg: TrainDetectorConfig) -> None:
-    """Every region of interest is well formed, and it and `sparse_scaling_cameras` name cameras of the
-    nominal dataset, so a misspelt key fails here instead of silently training without the option."""
+    """Every region of interest is well formed, and it, `sparse_scaling_cameras` and `release.camera_key`
+    name cameras of the nominal dataset, so a misspelt key fails here instead of silently training
+    without the option."""
     release_cameras = [] if cfg.release.camera_key is None else [cfg.release.camera_key]
     if not cfg.camera_rois and not cfg.sparse_scaling_cameras and not release_cameras:
         return
