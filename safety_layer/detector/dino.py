@@ -34,6 +34,14 @@ class DinoConfig:
     n_local_views: int = 2
     # Local crops as a fraction of the global crop (DINO's 96 / 224).
     local_crop_ratio: float = 96 / 224
+    # DINO's photometric augmentations (lightly's DINOTransform defaults). Self-distillation makes the
+    # features invariant to whatever the views differ by, so an augmentation that imitates an anomaly
+    # (blur for a blurred camera, colour jitter for a lighting change) teaches the detector to ignore it.
+    # Probabilities of Gaussian blur on the first global view, the second one and the local views:
+    gaussian_blur: tuple[float, float, float] = (1.0, 0.1, 0.5)
+    solarization_prob: float = 0.2
+    cj_prob: float = 0.8
+    random_gray_scale: float = 0.2
     head_hidden_dim: int = 512
     bottleneck_dim: int = 64
     output_dim: int = 2048
@@ -84,6 +92,10 @@ def make_transform(cfg: DinoConfig, image_size: int) -> DINOTransform:
         global_crop_size=image_size,
         local_crop_size=max(16, round(image_size * cfg.local_crop_ratio)),
         n_local_views=cfg.n_local_views,
+        gaussian_blur=tuple(cfg.gaussian_blur),
+        solarization_prob=cfg.solarization_prob,
+        cj_prob=cfg.cj_prob,
+        random_gray_scale=cfg.random_gray_scale,
     )
 
 

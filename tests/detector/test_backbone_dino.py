@@ -101,3 +101,37 @@ def test_dino_with_the_same_seed_trains_the_same_backbone_whatever_the_global_rn
         weights.append(torch.cat([p.detach().flatten() for p in backbone.parameters()]))
     assert not torch.equal(weights[0], torch.cat([p.detach().flatten() for p in start.parameters()]))
     assert torch.equal(weights[0], weights[1])
+
+
+def _global_views(cfg: DinoConfig, image: np.ndarray, seeds=range(12)) -> list[torch.Tensor]:
+    from PIL import Image
+
+    from safety_layer.detector.dino import make_transform
+
+    transform, views = make_transform(cfg, image.shape[0]), []
+    for seed in seeds:
+        torch.manual_seed(seed)
+        np.random.seed(seed)
+        views.append(transform(Image.fromarray(image))[0])
+    return views
+
+
+def test_dino_augmentations_that_imitate_anomalies_can_be_turned_off():
+    """Blur off: the same crops come out no smoother; colour jitter, grey and solarization off: a uniform
+    image keeps its colour. The defaults (lightly's) do change both."""
+    plain = dict(cj_prob=0.0, random_gray_scale=0.0, solarization_prob=0.0, n_local_views=0)
+    texture = np.random.default_rng(0).integers(0, 256, (64, 64, 3), dtype=np.uint8)
+
+    def roughness(view: torch.Tensor) -> float:
+        return float((view[:, 1:] - view[:, :-1]).abs().mean())
+
+    sharp = [roughness(v) for v in _global_views(DinoConfig(gaussian_blur=(0.0, 0.0, 0.0), **plain), texture)]
+    blurred = [roughness(v) for v in _global_views(DinoConfig(gaussian_blur=(1.0, 0.0, 0.0), **plain), texture)]
+    assert all(b <= s + 1e-6 for b, s in zip(blurred, sharp))
+    assert sum(b < 0.8 * s for b, s in zip(blurred, sharp)) >= 6
+
+    uniform = np.full((64, 64, 3), (200, 60, 30), np.uint8)
+    kept = _global_views(DinoConfig(gaussian_blur=(0.0, 0.0, 0.0), **plain), uniform)
+    assert all(torch.allclose(v, kept[0], atol=1e-4) and float(v.std(dim=(1, 2)).max()) < 1e-4 for v in kept)
+    jittered = _global_views(DinoConfig(n_local_views=0), uniform)
+    assert any(not torch.allclose(v[:, 0, 0], kept[0][:, 0, 0], atol=1e-2) for v in jittered)
