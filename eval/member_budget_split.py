@@ -1,0 +1,78 @@
+"""How a multi-member detector's false-alarm budget is shared among its members, chosen on labelled data.
+
+    uv run python eval/member_budget_split.py --detector_path=outputs/detector_octo \
+        --rollouts_root=outputs/safety_eval_octo/nominal_rollouts --output=OUT.json
+
+The shipped rule divides each member's score by its own 1 % calibration quantile and raises the alarm on
+the largest ratio, at the combined score's 1 % quantile. Here every member's normalizer is set at its own
+quantile level instead (each of `--levels`, every combination), the combined threshold stays at
+`--false_alarm_rate` of the calibration frames, and the combination with the best frame recall on the
+validation episodes is reported on the test episodes beside the shipped one, with recall per type.
+"""
+
+import argparse
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from emit import emit
+
+from safety_layer import load_detector
+from safety_layer.detector.data import load_frames
+from safety_layer.detector.metrics import frame_metrics, per_type_metrics
+from safety_layer.detector.multi import MultiCameraDetector, score_episodes
+
+
+def combine(scores: dict[str, np.ndarray], calibration: dict[str, np.ndarray], levels: dict[str, float]) -> np.ndarray:
+    """The largest of each member's score over its calibration quantile at 1 - level."""
+    return np.max([scores[m] / np.quantile(calibration[m], 1 - levels[m]) for m in levels], axis=0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--detector_path", type=Path, required=True)
+    parser.add_argument("--rollouts_root", type=Path, required=True,
+                        help="the dataset the detector's calibration episodes come from (its --rollouts.root)")
+    parser.add_argument("--val_root", type=Path, default=Path("datasets/bowl_expert_paper_val"))
+    parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
+    parser.add_argument("--levels", type=float, nargs="+", default=[0.002, 0.005, 0.01, 0.02, 0.05])
+    parser.add_argument("--false_alarm_rate", type=float, default=0.01)
+    parser.add_argument("--output", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    det = load_detector(args.detector_path)
+    if not isinstance(det, MultiCameraDetector):
+        raise SystemExit(f"{args.detector_path} holds a single detector: there is no budget to share")
+    episodes = json.loads((args.detector_path / "report.json").read_text())["splits"]["calibration_episodes"]
+    calibration = score_episodes(det, {k: load_frames("local/calibration", args.rollouts_root, k, episodes=episodes,
+                                                     progress=False) for k in det.camera_keys})
+    labelled = {}
+    for split, root in (("val", args.val_root), ("test", args.test_root)):
+        frames = {k: load_frames(f"local/{split}", root, k, progress=False) for k in det.camera_keys}
+        labelled[split] = (score_episodes(det, frames), next(iter(frames.values())))
+
+    def evaluate(levels: dict[str, float], split: str) -> tuple[dict, float]:
+        threshold = float(np.quantile(combine(calibration, calibration, levels), 1 - args.false_alarm_rate))
+        scores, frames = labelled[split]
+        return frame_metrics(frames.anomaly, combine(scores, calibration, levels), threshold), threshold
+
+    members = list(calibration)
+    candidates = [dict(zip(members, combo)) for combo in itertools.product(args.levels, repeat=len(members))]
+    best = max(candidates, key=lambda levels: evaluate(levels, "val")[0]["recall"])
+    shipped = {m: args.false_alarm_rate for m in members}
+    results = {}
+    for name, levels in (("shipped", shipped), ("best_on_val", best)):
+        metrics, threshold = evaluate(levels, "test")
+        scores, frames = labelled["test"]
+        by_type = per_type_metrics(frames.anomaly, frames.anomaly_type, combine(scores, calibration, levels),
+                                   threshold, frames.type_name)
+        results[name] = {"levels": levels, "val": evaluate(levels, "val")[0], "test": metrics,
+                         "test_recall_by_type": {t: m["recall"] for t, m in by_type.items() if t != "none"}}
+    emit({"detector": str(args.detector_path), "false_alarm_rate": args.false_alarm_rate, "results": results},
+         args.output)
+
+
+if __name__ == "__main__":
+    main()
