@@ -16,17 +16,15 @@ AUROC and recall per anomaly type:
 """
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 from emit import emit
+from member_scores import detector_and_calibration, labelled_scores
 
-from safety_layer import load_detector
-from safety_layer.detector.data import load_frames
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics
-from safety_layer.detector.multi import MultiCameraDetector, combined_score, score_episodes
+from safety_layer.detector.multi import combined_score
 from safety_layer.detector.threshold import conformal_threshold
 
 
@@ -61,15 +59,8 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    det = load_detector(args.detector_path)
-    if not isinstance(det, MultiCameraDetector):
-        raise SystemExit(f"{args.detector_path} holds a single detector: there is nothing to combine")
-    episodes = json.loads((args.detector_path / "report.json").read_text())["splits"]["calibration_episodes"]
-    calibration = score_episodes(det, {k: load_frames("local/calibration", args.rollouts_root, k, episodes=episodes,
-                                                     progress=False) for k in det.camera_keys})
-    test_frames = {k: load_frames("local/test", args.test_root, k, progress=False) for k in det.camera_keys}
-    test = score_episodes(det, test_frames)
-    labelled = next(iter(test_frames.values()))
+    det, calibration = detector_and_calibration(args.detector_path, args.rollouts_root, "nothing to combine")
+    test, labelled = labelled_scores(det, args.test_root)
     results = {}
     for rule in RULES:
         threshold = conformal_threshold(combine(rule, calibration, calibration), args.false_alarm_rate).value

@@ -12,17 +12,14 @@ validation episodes is reported on the test episodes beside the shipped one, wit
 
 import argparse
 import itertools
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 from emit import emit
+from member_scores import detector_and_calibration, labelled_scores
 
-from safety_layer import load_detector
-from safety_layer.detector.data import load_frames
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics
-from safety_layer.detector.multi import MultiCameraDetector, score_episodes
 
 
 def combine(scores: dict[str, np.ndarray], calibration: dict[str, np.ndarray], levels: dict[str, float]) -> np.ndarray:
@@ -42,16 +39,8 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    det = load_detector(args.detector_path)
-    if not isinstance(det, MultiCameraDetector):
-        raise SystemExit(f"{args.detector_path} holds a single detector: there is no budget to share")
-    episodes = json.loads((args.detector_path / "report.json").read_text())["splits"]["calibration_episodes"]
-    calibration = score_episodes(det, {k: load_frames("local/calibration", args.rollouts_root, k, episodes=episodes,
-                                                     progress=False) for k in det.camera_keys})
-    labelled = {}
-    for split, root in (("val", args.val_root), ("test", args.test_root)):
-        frames = {k: load_frames(f"local/{split}", root, k, progress=False) for k in det.camera_keys}
-        labelled[split] = (score_episodes(det, frames), next(iter(frames.values())))
+    det, calibration = detector_and_calibration(args.detector_path, args.rollouts_root, "no budget to share")
+    labelled = {split: labelled_scores(det, root) for split, root in (("val", args.val_root), ("test", args.test_root))}
 
     def evaluate(levels: dict[str, float], split: str) -> tuple[dict, float]:
         threshold = float(np.quantile(combine(calibration, calibration, levels), 1 - args.false_alarm_rate))
@@ -59,7 +48,7 @@ def main() -> None:
         return frame_metrics(frames.anomaly, combine(scores, calibration, levels), threshold), threshold
 
     members = list(calibration)
-    candidates = [dict(zip(members, combo)) for combo in itertools.product(args.levels, repeat=len(members))]
+    candidates = [dict(zip(members, combo, strict=True)) for combo in itertools.product(args.levels, repeat=len(members))]
     best = max(candidates, key=lambda levels: evaluate(levels, "val")[0]["recall"])
     shipped = {m: args.false_alarm_rate for m in members}
     results = {}

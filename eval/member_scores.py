@@ -1,0 +1,29 @@
+"""Shared by the eval scripts that rescore a multi-member detector's members: the detector with its
+held-out nominal calibration episodes (named in its report), and labelled datasets, all scored through
+the same `score_views` the safety layer calls, each member separately."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from safety_layer import load_detector
+from safety_layer.detector.data import FrameSet, load_frames
+from safety_layer.detector.multi import MultiCameraDetector, score_episodes
+
+
+def detector_and_calibration(detector_path: Path, rollouts_root: Path, purpose: str
+                             ) -> tuple[MultiCameraDetector, dict[str, np.ndarray]]:
+    """The multi-member detector and each member's scores of its calibration episodes."""
+    det = load_detector(detector_path)
+    if not isinstance(det, MultiCameraDetector):
+        raise SystemExit(f"{detector_path} holds a single detector: there is {purpose}")
+    episodes = json.loads((detector_path / "report.json").read_text())["splits"]["calibration_episodes"]
+    return det, score_episodes(det, {k: load_frames("local/calibration", rollouts_root, k, episodes=episodes,
+                                                   progress=False) for k in det.camera_keys})
+
+
+def labelled_scores(det: MultiCameraDetector, root: Path) -> tuple[dict[str, np.ndarray], FrameSet]:
+    """Each member's scores of a labelled dataset, and its frames (for the labels)."""
+    frames = {k: load_frames("local/labelled", root, k, progress=False) for k in det.camera_keys}
+    return score_episodes(det, frames), next(iter(frames.values()))
