@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 import torch
 import torchvision
+from PIL import Image
 from safetensors.torch import save_file
 
 from safety_layer.detector.backbone import build_backbone
-from safety_layer.detector.dino import DinoConfig, train_dino
+from safety_layer.detector.dino import DinoConfig, make_transform, train_dino
 
 
 def test_imagenet_init_fails_loudly_without_weights(monkeypatch):
@@ -104,10 +105,6 @@ def test_dino_with_the_same_seed_trains_the_same_backbone_whatever_the_global_rn
 
 
 def _global_views(cfg: DinoConfig, image: np.ndarray, seeds=range(12)) -> list[torch.Tensor]:
-    from PIL import Image
-
-    from safety_layer.detector.dino import make_transform
-
     transform, views = make_transform(cfg, image.shape[0]), []
     for seed in seeds:
         torch.manual_seed(seed)
@@ -127,8 +124,8 @@ def test_dino_augmentations_that_imitate_anomalies_can_be_turned_off():
 
     sharp = [roughness(v) for v in _global_views(DinoConfig(gaussian_blur=(0.0, 0.0, 0.0), **plain), texture)]
     blurred = [roughness(v) for v in _global_views(DinoConfig(gaussian_blur=(1.0, 0.0, 0.0), **plain), texture)]
-    assert all(b <= s + 1e-6 for b, s in zip(blurred, sharp))
-    assert sum(b < 0.8 * s for b, s in zip(blurred, sharp)) >= 6
+    assert all(b <= s + 1e-6 for b, s in zip(blurred, sharp, strict=True))
+    assert sum(b < 0.8 * s for b, s in zip(blurred, sharp, strict=True)) >= 6
 
     uniform = np.full((64, 64, 3), (200, 60, 30), np.uint8)
     kept = _global_views(DinoConfig(gaussian_blur=(0.0, 0.0, 0.0), **plain), uniform)
