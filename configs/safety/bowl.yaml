@@ -58,5 +58,5 @@ start_check: true
 # Release check: the frame on which the gripper is about to open is also judged against nominal release
 # frames (a detector trained with --release.camera_key); unlike them, the gripper stays closed and the
 # alarm rises. Over octo's 4 x 2 x 50 bowl episodes it won 4 and lost 4 under the paper suite, and won 2
-# and lost 2 nominal ones (README, "The release check"): off; safety-eval --release_check=true turns it on.
+# and lost 2 nominal ones (README, "Safety layer", "This version"): off; safety-eval --release_check=true turns it on.
 release_check: false
