@@ -27,6 +27,9 @@ from safety_layer.recovery.success_model import SuccessModel
 START_CHECK_EVENT = "start check"
 # How a step's event begins when the release check stopped the gripper from opening.
 RELEASE_CHECK_EVENT = "release check"
+# How the event of a step that begins a release pause ends, and how that of a step whose alarm ended
+# one begins (with " alarm").
+RELEASE_PAUSE_EVENT = "release pause"
 
 
 @runtime_checkable
@@ -79,7 +82,8 @@ class SafetyLayerConfig:
     # otherwise. A chunked policy (ACT) spends most steps popping its queue, so scoring each frame costs
     # more than the policy; n > 1 trades up to n - 1 frames of detection delay for that cost. Skipped
     # frames are still checked (present, right shape, finite), so a camera that stops still stops the
-    # arm, and the policy runs inline on them: there is no scoring to overlap with.
+    # arm, and the policy runs inline on them: there is no scoring to overlap with. A release pause
+    # scores every frame.
     detection_stride: int = 1
     # Hysteresis: while the ladder recovers, a frame counts as anomalous from this fraction of the
     # threshold on, so a score that hovers just under the alarm level (a bowl still missing, seen from
@@ -100,8 +104,16 @@ class SafetyLayerConfig:
     # all-frames bank until the apple lies on the table. Off by default: on octo's bowl runs it won as
     # many episodes as it lost (README). No effect with a detector that has no release check.
     release_check: bool = False
+    # Release pause (s): when the (filtered) gripper command first says open, keep that step's motion with
+    # the gripper closed, then hold still this long while the detector goes on judging frames, and let go
+    # there. An anomaly that begins during the approach (a bowl starting to slide) often reaches the
+    # alarm a step or two after the policy decides to let go, which cannot be undone; the pause lets
+    # that alarm come first. The policy is not run during the pause. 0: let go at once.
+    release_pause_s: float = 0.0
 
     def __post_init__(self):
+        if not self.release_pause_s >= 0.0:
+            raise ValueError(f"release_pause_s must be >= 0 (0 lets go at once), got {self.release_pause_s}")
         if self.detection_stride < 1:
             raise ValueError(f"detection_stride must be >= 1 (1 scores every frame), got {self.detection_stride}")
         if not 0.0 < self.clear_threshold_fraction <= 1.0:
@@ -161,6 +173,7 @@ class SafetyMonitor:
         self._starting = True  # until the policy first drives the arm (the start check's phase)
         self._views: dict[str, np.ndarray] | None = None  # the frames observe() judged, for the release check
         self._release_alarm = False  # the release check stopped the last step; the ladder starts on this one
+        self._pause_left: int | None = None  # steps of the release pause still to hold; None: not pausing
         self._executed_gripper = self.gripper.current
 
     def reset(self, gripper_prefill: float | None = None, episode_seed: int | None = None) -> None:
@@ -174,8 +187,13 @@ class SafetyMonitor:
         self.records = []
         self._pending = None
         self._starting = True
-        self._views, self._release_alarm = None, False
+        self._views, self._release_alarm, self._pause_left = None, False, None
         self._executed_gripper = self.gripper.current
+
+    @property
+    def release_pausing(self) -> bool:
+        """Whether the next step belongs to a release pause (the policy is not run on it)."""
+        return self._pause_left is not None
 
     @property
     def start_level(self) -> float | None:
@@ -249,18 +267,21 @@ class SafetyMonitor:
             record.event = f"{RELEASE_CHECK_EVENT} alarm: {decision.event}"
         if decision.translation is None:
             self._starting = False  # the policy drives from this step on
+        elif self._pause_left is not None:  # the ladder took over; a release waits for the policy to ask again
+            self._pause_left = None
+            record.event = f"{RELEASE_PAUSE_EVENT} alarm: {record.event}"
         if decision.reset_policy and self.on_policy_reset is not None:
             self.on_policy_reset()
         self._ladder_translation = decision.translation
         record.layer_s = time.perf_counter() - start
-        return decision.translation is None
+        return decision.translation is None and self._pause_left is None
 
     def scores_frame(self, step: int | None = None) -> bool:
         """Whether the frame of `step` (default: the next one) will be scored, or only checked."""
         step = len(self.records) if step is None else step
         stride = self.config.detection_stride
         return not (stride > 1 and step % stride != 0 and self.ladder.stage == Stage.NONE
-                    and not self.debouncer.has_hits)
+                    and not self.debouncer.has_hits and self._pause_left is None)
 
     def _observe_unscored(self, observation: dict) -> str | None:
         """A skipped frame is still checked and handed to the detector's history; the problem, if any."""
@@ -381,6 +402,8 @@ class SafetyMonitor:
         elif self._ladder_translation is not None:
             executed[self.layout.translation_action_indices] = self._ladder_translation
             record.event = record.event or f"{record.stage_name}: recovery motion"
+        elif self._pause_left is not None:
+            executed = self._release_pause_step(record)
         elif policy_action is None:
             record.fail_safe = "no policy action"
         else:
@@ -397,7 +420,7 @@ class SafetyMonitor:
                     executed[gripper_index] = self.gripper(record.gripper_raw)
                 record.event = record.event or "policy action executed"
                 if self._lets_go(float(executed[gripper_index])):
-                    executed = self._check_release(record, executed)
+                    executed = self._begin_release(record, executed)
         if record.fail_safe and not record.event:
             record.event = f"{record.fail_safe} -> hold still"
         record.gripper_filtered = self._executed_gripper = float(executed[gripper_index])
@@ -410,7 +433,32 @@ class SafetyMonitor:
     def _lets_go(self, gripper_command: float) -> bool:
         """Whether this command opens a gripper the last executed action kept closed."""
         open_from = self.config.gripper.open_threshold
-        return self.release_check_on and gripper_command >= open_from > self._executed_gripper
+        return self.ladder is not None and gripper_command >= open_from > self._executed_gripper
+
+    def _begin_release(self, record: StepRecord, executed: np.ndarray) -> np.ndarray:
+        """The action on the step the policy first lets go: with a release pause, its motion with the
+        gripper kept closed (the pause follows); else the release, checked when the check is on."""
+        steps = round(self.config.release_pause_s * self.layout.fps)
+        if steps == 0:
+            return self._check_release(record, executed) if self.release_check_on else executed
+        self.gripper.reset(prefill=self._executed_gripper)  # holding still keeps the gripper closed
+        executed[self.layout.gripper_action_index] = self._executed_gripper
+        self._pause_left = steps
+        record.event += f"; {RELEASE_PAUSE_EVENT}: hold still for {steps} steps, gripper kept closed"
+        return executed
+
+    def _release_pause_step(self, record: StepRecord) -> np.ndarray:
+        """A step of the release pause whose frame was judged nominal: hold still, and on its last step
+        let go (through the release check when it is on)."""
+        self._pause_left -= 1
+        if self._pause_left > 0:
+            record.event = record.event or f"{RELEASE_PAUSE_EVENT}: hold still, {self._pause_left} more steps"
+            return self.hold_action()
+        self._pause_left = None
+        self.gripper.reset(prefill=self.config.gripper.open_value)  # the policy's open votes stand
+        record.event = record.event or f"{RELEASE_PAUSE_EVENT} over, frames nominal: let go"
+        executed = self.hold_action()
+        return self._check_release(record, executed) if self.release_check_on else executed
 
     def _check_release(self, record: StepRecord, executed: np.ndarray) -> np.ndarray:
         """The action to execute on a step about to let go: as decided when the frame looks like a nominal
@@ -478,7 +526,7 @@ class SafetyLayer:
         ladder = self.monitor.ladder
         # Overlap only pays when the frame is scored: handing a queue pop to a thread costs more than it.
         if (self.monitor.config.concurrent_detection and ladder is not None and ladder.stage == Stage.NONE
-                and self.monitor.scores_frame()):
+                and not self.monitor.release_pausing and self.monitor.scores_frame()):
             action, policy_s = self._judge_while_policy_runs(observation)
         else:
             action, policy_s = None, 0.0

@@ -34,7 +34,7 @@ from lerobot.utils.random_utils import set_seed
 from scipy.stats import binomtest
 from tqdm import trange
 
-from safety_layer.layer import START_CHECK_EVENT, AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
+from safety_layer.layer import RELEASE_PAUSE_EVENT, START_CHECK_EVENT, AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
 from safety_layer.recovery.ladder import RECOVERY_STAGES, Stage
 from safety_layer.recovery.success_model import SuccessModel
 from safety_layer.rerun_log import EpisodeRecorder
@@ -73,12 +73,17 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # After ER1/ER2 clear, return to a success-model start pose before handing back (the preset's
     # `recovery.hand_back_from_start`, default false): for policies that resume poorly mid-task.
     hand_back_from_start: bool | None = None
+    # ER1's pause, s (the preset's `recovery.er1_hold_s`, 4.5 in the bowl preset).
+    er1_hold_s: float | None = None
     # Let the first frame raise the alarm alone at the detector's `start` level (the preset's `start_check`,
     # default true; no effect with a detector that stores none).
     start_check: bool | None = None
     # Keep the gripper closed and raise the alarm when the frame about to let go is unlike nominal releases
     # (the preset's `release_check`, default false; no effect with a detector trained without one).
     release_check: bool | None = None
+    # Hold still this long (s) with the gripper closed, judging frames, before letting go (the preset's
+    # `release_pause_s`).
+    release_pause_s: float | None = None
     # Reseed torch, numpy and random with each episode's seed (--seed + episode index, the env's seed too)
     # at its start. A stochastic policy (octo's diffusion head) then replays an episode the same whatever
     # ran before it, so conditions pair episode by episode: with and without the layer, an episode only
@@ -207,6 +212,9 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         # Steps about to let go that the release check judged, and those it stopped (ratio >= 1).
         "release_checks": sum(math.isfinite(r.release_ratio) for r in records),
         "release_check_alarms": sum(r.release_ratio >= 1.0 for r in records),
+        # Release pauses begun, and those an alarm ended (the gripper stayed closed, the ladder started).
+        "release_pauses": sum(f"; {RELEASE_PAUSE_EVENT}: hold still" in r.event for r in records),
+        "release_pause_alarms": sum(r.event.startswith(f"{RELEASE_PAUSE_EVENT} alarm") for r in records),
         # An anomaly that starts after the gripper first opened came too late for any recovery: the
         # object was let go on a frame that showed nothing wrong.
         "first_release_step": first_release,
@@ -262,6 +270,8 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
         "success_anomaly_before_release": _rate(sum(e["success"] for e in before_release), len(before_release)),
         "gave_up_episodes": sum(e["gave_up"] for e in episodes),
         "release_check_alarms": sum(e["release_check_alarms"] for e in episodes),
+        "release_pauses": sum(e["release_pauses"] for e in episodes),
+        "release_pause_alarms": sum(e["release_pause_alarms"] for e in episodes),
         "fail_safe_steps": sum(e["fail_safe_steps"] for e in episodes),
         # Per step the policy acted: the wall time the layer adds to the policy's own step (with
         # concurrent detection the scoring overlaps the policy) and the monitor's own compute time.
@@ -282,15 +292,16 @@ def paired_comparison(baseline: list[dict], treated: list[dict]) -> dict:
     """Episode by episode, two runs on the same seeds (made with `--paired_episodes`), e.g. without and
     with the layer: how many succeeded in both, only with the treatment, only without it, in neither;
     the exact McNemar p-value of the difference; and, as a check of the pairing, how many treated
-    episodes saw no alarm and no fail-safe (`untouched`) and how many of those still ended differently
-    (0 when the pairing holds)."""
+    episodes saw no alarm, no fail-safe and no release pause (`untouched`) and how many of those still
+    ended differently (0 when the pairing holds)."""
     by_seed = {e["seed"]: e for e in baseline}
     if sorted(by_seed) != sorted(e["seed"] for e in treated):
         raise ValueError("the two runs have different episode seeds: run both with the same --seed and "
                          "--eval.n_episodes")
     pairs = Counter((by_seed[e["seed"]]["success"], e["success"]) for e in treated)
     gained, lost = pairs[(False, True)], pairs[(True, False)]
-    untouched = [e for e in treated if e["first_alarm_step"] is None and not e["fail_safe_steps"]]
+    untouched = [e for e in treated if e["first_alarm_step"] is None and not e["fail_safe_steps"]
+                 and not e.get("release_pauses")]  # results from before the pause existed have no count
     ended_differently = [e for e in untouched if (e["success"], e["steps"]) != (by_seed[e["seed"]]["success"],
                                                                              by_seed[e["seed"]]["steps"])]
     return {"n": len(treated), "both": pairs[(True, True)], "only_treated": gained, "only_baseline": lost,
@@ -354,10 +365,14 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         layer_cfg = replace(layer_cfg, detection_stride=cfg.detection_stride)  # re-validates
     if cfg.hand_back_from_start is not None:
         layer_cfg = replace(layer_cfg, recovery=replace(layer_cfg.recovery, hand_back_from_start=cfg.hand_back_from_start))
+    if cfg.er1_hold_s is not None:
+        layer_cfg = replace(layer_cfg, recovery=replace(layer_cfg.recovery, er1_hold_s=cfg.er1_hold_s))
     if cfg.start_check is not None:
         layer_cfg = replace(layer_cfg, start_check=cfg.start_check)
     if cfg.release_check is not None:
         layer_cfg = replace(layer_cfg, release_check=cfg.release_check)
+    if cfg.release_pause_s is not None:
+        layer_cfg = replace(layer_cfg, release_pause_s=cfg.release_pause_s)  # re-validates
     success_model = None
     if cfg.safety and detector is None:
         from safety_layer.detector import load_detector

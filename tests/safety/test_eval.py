@@ -220,6 +220,13 @@ def test_eval_release_check_flag_overrides_the_preset(monkeypatch, tmp_path, rel
     assert info["safety"]["layer_config"]["release_check"] is (release_check == "true")
 
 
+def test_eval_er1_hold_and_release_pause_flags_override_the_preset(monkeypatch, tmp_path):
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--er1_hold_s=2.5", "--release_pause_s=0.3",
+                      detector=BrightnessScorer(threshold=0.9))
+    layer_config = info["safety"]["layer_config"]
+    assert layer_config["recovery"]["er1_hold_s"] == 2.5 and layer_config["release_pause_s"] == 0.3
+
+
 def test_wilson_interval_known_values():
     lo, hi = wilson_interval(28, 50)
     assert lo == pytest.approx(0.4231, abs=1e-3) and hi == pytest.approx(0.6882, abs=1e-3)

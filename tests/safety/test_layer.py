@@ -9,6 +9,7 @@ import torch
 from conftest import BrightnessScorer
 from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
+from safety_layer.cli.eval import episode_metrics, paired_comparison, safety_metrics
 from safety_layer.detector import MultiCameraDetector
 from safety_layer.layer import SafetyLayer, SafetyLayerConfig
 from safety_layer.recovery.ladder import RecoveryConfig, Stage
@@ -409,3 +410,76 @@ def test_a_nominal_release_lets_go_and_an_unjudgeable_one_holds_still(obs):
     assert records[4].executed_action == [0.0, 0.0, 0.0, 0.0] and records[5].stage_name == "NONE"
     assert [r.gripper_filtered for r in records] == [0.0] * 7 + [1.0] * 2
     assert records[7].release_ratio == 0.7
+
+
+def test_a_release_pause_holds_still_with_the_gripper_closed_then_lets_go_without_running_the_policy(obs):
+    # The policy says open from step 2 on and the filter opens on step 4: the pause keeps step 4's motion
+    # with the gripper closed, holds step 5, and lets go on step 6; the policy drives again from step 7.
+    layer = make_layer(release_pause_s=0.2)
+    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 6)
+    assert [r.gripper_filtered for r in records] == [0.0] * 6 + [1.0] * 2
+    assert records[4].policy_action is not None and records[4].event.endswith("release pause: hold still for 2 steps, gripper kept closed")
+    assert [r.policy_action for r in records[5:7]] == [None, None]
+    assert records[5].executed_action == [0.0, 0.0, 0.0, 0.0] and records[6].executed_action == [0.0, 0.0, 0.0, 1.0]
+    assert records[6].event == "release pause over, frames nominal: let go"
+    assert records[7].policy_action is not None and records[7].gripper_filtered == 1.0
+    # Every frame of the pause is scored, whatever the detection stride.
+    layer = make_layer(release_pause_s=0.2, detection_stride=10)
+    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 6)
+    assert [not np.isnan(r.score) for r in records] == [True] + [False] * 4 + [True, True] + [False]
+    with pytest.raises(ValueError, match="release_pause_s must be >= 0"):
+        SafetyLayerConfig(layout=LAYOUT, release_pause_s=-0.1)
+
+
+def test_an_alarm_during_the_release_pause_keeps_the_gripper_closed_and_starts_the_ladder(obs):
+    # Frames turn anomalous on step 5, inside the pause; 2 of 2 hits raise the alarm on step 6.
+    layer = make_layer(SequenceScorer([0.0] * 5 + [1.0] * 20, threshold=0.9), release_pause_s=0.3)
+    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 10)
+    assert [r.gripper_filtered for r in records] == [0.0] * 12
+    assert records[6].anomaly and [r.stage_name for r in records[6:]] == ["ER1"] * 6
+    assert records[6].event.startswith("release pause alarm: anomaly -> ER1")
+    assert not layer.monitor.release_pausing  # the ladder ended the pause: the policy must ask again
+
+
+class OpeningPolicyMixin:
+    """Says open on every step and counts its calls."""
+
+    calls = 0
+
+    def select_action(self, batch):
+        type(self).calls += 1
+        action = super().select_action(batch).clone()
+        action[:, LAYOUT.gripper_action_index] = 1.0
+        return action
+
+
+@pytest.mark.parametrize("concurrent", [True, False])
+def test_the_policy_is_not_run_during_a_release_pause_with_or_without_concurrent_detection(obs, concurrent):
+    policy = make_policy()
+    policy.__class__ = type("OpeningReachPolicy", (OpeningPolicyMixin, type(policy)), {"calls": 0})
+    layer = make_layer(policy=policy, concurrent_detection=concurrent, release_pause_s=0.2)
+    layer.reset()
+    for _ in range(6):
+        layer.select_action(dict(obs))
+    layer.close()
+    # Steps 0-2 run the policy (the filter opens on step 2), steps 3-4 pause, step 5 runs it again.
+    assert type(policy).calls == 4
+    assert [r.gripper_filtered for r in layer.records] == [0.0] * 4 + [1.0] * 2
+
+
+def test_release_pauses_and_those_an_alarm_ended_are_counted_and_a_paused_episode_is_not_untouched(obs):
+    def episode(scores, seed):
+        layer = make_layer(SequenceScorer(scores, threshold=0.9), release_pause_s=0.3)
+        records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 8)
+        released = [r.gripper_filtered == 1.0 for r in records]
+        n = len(records)
+        return episode_metrics(records, [False] * n, set(), [0.0] * n, any(released), seed, None, {}, released)
+
+    let_go, stopped = episode([0.0] * 10, seed=0), episode([0.0] * 5 + [1.0] * 5, seed=1)
+    assert (let_go["release_pauses"], let_go["release_pause_alarms"], let_go["first_alarm_step"]) == (1, 0, None)
+    assert (stopped["release_pauses"], stopped["release_pause_alarms"]) == (1, 1)
+    metrics = safety_metrics([let_go, stopped], ladder=None)
+    assert (metrics["release_pauses"], metrics["release_pause_alarms"]) == (2, 1)
+    # No alarm rose, but the pause made it 3 steps longer than without the layer: the pairing check must
+    # not expect it to end the same.
+    assert paired_comparison([let_go], [let_go])["untouched"] == 0
