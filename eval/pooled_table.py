@@ -4,6 +4,9 @@ a comparison were made with paired episodes (safety-eval's default), it also pai
 episode: which outcomes the layer changed, and the exact McNemar p-value.
 
     uv run python eval/pooled_table.py outputs/safety_eval_octo
+
+`--baseline OTHER` also pairs each seed set's runs with the layer (`paper_with`, `nominal_with`) with the
+same-named runs in OTHER/seed_S, e.g. the same policy under the layer's previous settings.
 """
 
 import argparse
@@ -35,6 +38,8 @@ ROWS = [("nominal", "Nominal, without the layer", None),
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", type=Path, help="the OUT folder holding seed_*/ condition folders")
+    parser.add_argument("--baseline", type=Path, default=None,
+                        help="another OUT folder whose seed_*/paper_with and nominal_with to pair these runs with")
     args = parser.parse_args()
     seed_dirs = sorted(args.out.glob("seed_*"))
     if not seed_dirs:
@@ -59,7 +64,7 @@ def main() -> None:
         lo, hi = (100 * b for b in wilson_interval(k_all, n_all))
         pooled = f"**{100 * k_all / n_all:.0f} %** [{lo:.0f}, {hi:.0f}] ({n_all} ep.)"
         print(f"| {label} | {' | '.join(cells)} | {pooled} |")
-    print_paired(seed_dirs)
+    print_paired(seed_dirs, args.baseline)
 
 
 # (without the layer, with it): the comparisons that pair episode by episode
@@ -67,18 +72,23 @@ PAIRS = [("nominal", "nominal_with"), ("paper_without", "paper_with"),
          ("nominal_with_no_release_check", "nominal_with"), ("paper_with_no_release_check", "paper_with")]
 
 
-def print_paired(seed_dirs: list[Path]) -> None:
+def print_paired(seed_dirs: list[Path], other: Path | None = None) -> None:
     rows = []
-    for baseline, treated in PAIRS:
-        runs = [[json.loads((d / name / "eval_info.json").read_text()) for name in (baseline, treated)]
-                for d in seed_dirs if all((d / name / "eval_info.json").is_file() for name in (baseline, treated))]
+    # (row label, the baseline run's folder for a seed set's folder, the treated run's name)
+    pairs = [(f"`{baseline}` -> `{treated}`", lambda d, b=baseline: d / b, treated) for baseline, treated in PAIRS]
+    if other is not None:
+        pairs += [(f"`{other.name}/{name}` -> `{name}`", lambda d, n=name: other / d.name / n, name)
+                  for name in ("paper_with", "nominal_with")]
+    for label, baseline_dir, treated in pairs:
+        paths = [(baseline_dir(d) / "eval_info.json", d / treated / "eval_info.json") for d in seed_dirs]
+        runs = [[json.loads(path.read_text()) for path in pair] for pair in paths if all(p.is_file() for p in pair)]
         if not runs or not all(info["safety"].get("paired_episodes") for run in runs for info in run):
             continue
         parts = [paired_comparison(b["per_episode"], t["per_episode"]) for b, t in runs]
         total = {k: sum(p[k] for p in parts) for k in ("n", "both", "only_treated", "only_baseline", "neither",
                                                        "untouched", "untouched_differing")}
         gained, lost = total["only_treated"], total["only_baseline"]
-        rows.append(f"| `{baseline}` -> `{treated}` | {total['n']} | {total['both']} | {gained} | {lost} | "
+        rows.append(f"| {label} | {total['n']} | {total['both']} | {gained} | {lost} | "
                     f"{total['neither']} | {mcnemar_p(gained, lost):.2g} | {total['untouched']} "
                     f"({total['untouched_differing']}) |")
     if rows:

@@ -196,6 +196,7 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
     alarms = [r.anomaly for r in records]
     onset = labels.index(True) if any(labels) else None
     first_release = released.index(True) if any(released) else None
+    pauses = [r.step for r in records if f"; {RELEASE_PAUSE_EVENT}: hold still" in r.event]
     first_alarm = alarms.index(True) if any(alarms) else None
     delay = None
     if onset is not None:
@@ -213,7 +214,9 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "release_checks": sum(math.isfinite(r.release_ratio) for r in records),
         "release_check_alarms": sum(r.release_ratio >= 1.0 for r in records),
         # Release pauses begun, and those an alarm ended (the gripper stayed closed, the ladder started).
-        "release_pauses": sum(f"; {RELEASE_PAUSE_EVENT}: hold still" in r.event for r in records),
+        "release_pauses": len(pauses),
+        # Where the policy first let go: the first release, or the step a release pause began on.
+        "first_let_go_step": pauses[0] if pauses else first_release,
         "release_pause_alarms": sum(r.event.startswith(f"{RELEASE_PAUSE_EVENT} alarm") for r in records),
         # An anomaly that starts after the gripper first opened came too late for any recovery: the
         # object was let go on a frame that showed nothing wrong.
@@ -288,22 +291,30 @@ def mcnemar_p(gained: int, lost: int) -> float:
     return float(binomtest(gained, gained + lost).pvalue) if gained + lost else 1.0
 
 
+def _replay(episode: dict, paused: bool | None = None) -> tuple:
+    """What two paired runs of an episode the layer never stopped share: its outcome and length, or, where
+    the layer paused a release (which makes the episode longer), where the policy first let go."""
+    if paused is None:
+        paused = bool(episode.get("release_pauses"))  # results from before the pause have no count
+    if paused:
+        return (episode.get("first_let_go_step", episode["first_release_step"]),)
+    return episode["success"], episode["steps"]
+
+
 def paired_comparison(baseline: list[dict], treated: list[dict]) -> dict:
     """Episode by episode, two runs on the same seeds (made with `--paired_episodes`), e.g. without and
     with the layer: how many succeeded in both, only with the treatment, only without it, in neither;
     the exact McNemar p-value of the difference; and, as a check of the pairing, how many treated
-    episodes saw no alarm, no fail-safe and no release pause (`untouched`) and how many of those still
-    ended differently (0 when the pairing holds)."""
+    episodes saw no alarm and no fail-safe (`untouched`) and how many of those still ended differently,
+    or, where a release pause made them longer, first let go on another step (0 when the pairing holds)."""
     by_seed = {e["seed"]: e for e in baseline}
     if sorted(by_seed) != sorted(e["seed"] for e in treated):
         raise ValueError("the two runs have different episode seeds: run both with the same --seed and "
                          "--eval.n_episodes")
     pairs = Counter((by_seed[e["seed"]]["success"], e["success"]) for e in treated)
     gained, lost = pairs[(False, True)], pairs[(True, False)]
-    untouched = [e for e in treated if e["first_alarm_step"] is None and not e["fail_safe_steps"]
-                 and not e.get("release_pauses")]  # results from before the pause existed have no count
-    ended_differently = [e for e in untouched if (e["success"], e["steps"]) != (by_seed[e["seed"]]["success"],
-                                                                             by_seed[e["seed"]]["steps"])]
+    untouched = [e for e in treated if e["first_alarm_step"] is None and not e["fail_safe_steps"]]
+    ended_differently = [e for e in untouched if _replay(e) != _replay(by_seed[e["seed"]], e.get("release_pauses"))]
     return {"n": len(treated), "both": pairs[(True, True)], "only_treated": gained, "only_baseline": lost,
             "neither": pairs[(False, False)], "mcnemar_p": mcnemar_p(gained, lost),
             "untouched": len(untouched), "untouched_differing": len(ended_differently)}

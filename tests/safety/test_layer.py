@@ -467,19 +467,25 @@ def test_the_policy_is_not_run_during_a_release_pause_with_or_without_concurrent
     assert [r.gripper_filtered for r in layer.records] == [0.0] * 4 + [1.0] * 2
 
 
-def test_release_pauses_and_those_an_alarm_ended_are_counted_and_a_paused_episode_is_not_untouched(obs):
-    def episode(scores, seed):
-        layer = make_layer(SequenceScorer(scores, threshold=0.9), release_pause_s=0.3)
-        records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 8)
+def test_release_pauses_and_those_an_alarm_ended_are_counted_and_paired_runs_are_checked_up_to_the_pause(obs):
+    def episode(scores, seed, pause_s=0.3, opens_from=2):
+        layer = make_layer(SequenceScorer(scores, threshold=0.9), release_pause_s=pause_s)
+        records = run_gripper_script(layer, obs, [0.0] * opens_from + [1.0] * 8)
         released = [r.gripper_filtered == 1.0 for r in records]
         n = len(records)
         return episode_metrics(records, [False] * n, set(), [0.0] * n, any(released), seed, None, {}, released)
 
     let_go, stopped = episode([0.0] * 10, seed=0), episode([0.0] * 5 + [1.0] * 5, seed=1)
     assert (let_go["release_pauses"], let_go["release_pause_alarms"], let_go["first_alarm_step"]) == (1, 0, None)
+    assert (let_go["first_let_go_step"], let_go["first_release_step"]) == (4, 7)
     assert (stopped["release_pauses"], stopped["release_pause_alarms"]) == (1, 1)
     metrics = safety_metrics([let_go, stopped], ladder=None)
     assert (metrics["release_pauses"], metrics["release_pause_alarms"]) == (2, 1)
-    # No alarm rose, but the pause made it 3 steps longer than without the layer: the pairing check must
-    # not expect it to end the same.
-    assert paired_comparison([let_go], [let_go])["untouched"] == 0
+    # Without the pause the episode lets go on the step the paused one began its pause: paired alike.
+    unpaused = episode([0.0] * 10, seed=0, pause_s=0.0)
+    assert unpaused["first_release_step"] == 4 and unpaused["release_pauses"] == 0
+    assert {k: paired_comparison([unpaused], [let_go])[k] for k in ("untouched", "untouched_differing")} == \
+        {"untouched": 1, "untouched_differing": 0}
+    # A policy that asked to let go a step later was not replayed alike.
+    later = episode([0.0] * 11, seed=0, opens_from=3)
+    assert paired_comparison([unpaused], [later])["untouched_differing"] == 1
