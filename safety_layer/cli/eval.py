@@ -34,7 +34,14 @@ from lerobot.utils.random_utils import set_seed
 from scipy.stats import binomtest
 from tqdm import trange
 
-from safety_layer.layer import RELEASE_PAUSE_EVENT, START_CHECK_EVENT, AnomalyScorer, SafetyLayer, SafetyLayerConfig, StepRecord
+from safety_layer.layer import (
+    RELEASE_PAUSE_EVENT,
+    START_CHECK_EVENT,
+    AnomalyScorer,
+    SafetyLayer,
+    SafetyLayerConfig,
+    StepRecord,
+)
 from safety_layer.recovery.ladder import RECOVERY_STAGES, Stage
 from safety_layer.recovery.success_model import SuccessModel
 from safety_layer.rerun_log import EpisodeRecorder
