@@ -452,7 +452,7 @@ class SafetyMonitor:
         let go (through the release check when it is on)."""
         self._pause_left -= 1
         if self._pause_left > 0:
-            record.event = record.event or f"{RELEASE_PAUSE_EVENT}: hold still, {self._pause_left} more steps"
+            record.event = record.event or f"{RELEASE_PAUSE_EVENT}: hold still ({self._pause_left} to go)"
             return self.hold_action()
         self._pause_left = None
         self.gripper.reset(prefill=self.config.gripper.open_value)  # the policy's open votes stand
