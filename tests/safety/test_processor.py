@@ -60,3 +60,18 @@ def test_observation_and_action_steps_share_the_monitor_in_a_rollout():
     assert Stage.ER1 in stages and monitor.ladder.cleared[Stage.ER1] == 1
     held = [r for r in monitor.records if r.stage == Stage.ER1]
     assert all(r.executed_action[:3] == [0.0, 0.0, 0.0] for r in held)
+
+
+def test_the_action_step_holds_a_release_pause_over_the_policys_actions():
+    config = SafetyLayerConfig(layout=LAYOUT, recovery=RecoveryConfig(max_resets=0), release_pause_s=0.2)
+    monitor = SafetyMonitor(config, BrightnessScorer(threshold=0.9))
+    obs_step, act_step = make_safety_processor_steps(monitor)
+    obs = lerobot_obs(ReachEnv().reset(seed=0)[0])
+    monitor.reset()
+    executed = []
+    for _ in range(6):  # in this form the policy is queried every step; it says: move, and open
+        obs_step.observation(dict(obs))
+        executed.append(act_step.action(torch.tensor([[0.02, 0.0, 0.0, 1.0]]))[0].tolist())
+    # The filter opens on step 2: that step moves with the gripper closed, step 3 holds, step 4 lets go in place.
+    assert [a[3] for a in executed] == [0.0, 0.0, 0.0, 0.0, 1.0, 1.0]
+    assert [a[0] for a in executed] == pytest.approx([0.02, 0.02, 0.02, 0.0, 0.0, 0.02])
