@@ -58,10 +58,11 @@ start_check: true
 # Release check: the frame on which the gripper is about to open is also judged against nominal release
 # frames (a detector trained with --release.camera_key); unlike them, the gripper stays closed and the
 # alarm rises. Over octo's 4 x 2 x 50 bowl episodes it won 4 and lost 4 under the paper suite, and won 2
-# and lost 2 nominal ones (README, "Safety layer", "This version"): off; safety-eval --release_check=true turns it on.
+# and lost 2 nominal ones (README, "Safety layer", "Previous version: a release check"): off;
+# safety-eval --release_check=true turns it on.
 release_check: false
 # Release pause (s): when the filtered gripper command first says open, hold still this long with the
-# gripper closed while frames are judged, then let go there. Octo, 300 `paper` episodes: 244 succeeded
-# against 240 without it, nominal 282 against 281; ACT, 150: 136 against 135, nominal 146 against 147
+# gripper closed while frames are judged, then let go there. Octo, 400 `paper` episodes: 321 succeeded
+# against 317 without it, nominal 374 against 373; ACT, 150: 136 against 135, nominal 146 against 147
 # (README, "Safety layer", "This version"). safety-eval --release_pause_s=0 turns it off.
 release_pause_s: 0.2
