@@ -274,14 +274,14 @@ class SafetyMonitor:
             self.on_policy_reset()
         self._ladder_translation = decision.translation
         record.layer_s = time.perf_counter() - start
-        return decision.translation is None and self._pause_left is None
+        return decision.translation is None and not self.release_pausing
 
     def scores_frame(self, step: int | None = None) -> bool:
         """Whether the frame of `step` (default: the next one) will be scored, or only checked."""
         step = len(self.records) if step is None else step
         stride = self.config.detection_stride
         return not (stride > 1 and step % stride != 0 and self.ladder.stage == Stage.NONE
-                    and not self.debouncer.has_hits and self._pause_left is None)
+                    and not self.debouncer.has_hits and not self.release_pausing)
 
     def _observe_unscored(self, observation: dict) -> str | None:
         """A skipped frame is still checked and handed to the detector's history; the problem, if any."""
@@ -440,7 +440,7 @@ class SafetyMonitor:
         gripper kept closed (the pause follows); else the release, checked when the check is on."""
         steps = round(self.config.release_pause_s * self.layout.fps)
         if steps == 0:
-            return self._check_release(record, executed) if self.release_check_on else executed
+            return self._let_go(record, executed)
         self.gripper.reset(prefill=self._executed_gripper)  # holding still keeps the gripper closed
         executed[self.layout.gripper_action_index] = self._executed_gripper
         self._pause_left = steps
@@ -457,7 +457,10 @@ class SafetyMonitor:
         self._pause_left = None
         self.gripper.reset(prefill=self.config.gripper.open_value)  # the policy's open votes stand
         record.event = record.event or f"{RELEASE_PAUSE_EVENT} over, frames nominal: let go"
-        executed = self.hold_action()
+        return self._let_go(record, self.hold_action())
+
+    def _let_go(self, record: StepRecord, executed: np.ndarray) -> np.ndarray:
+        """The release itself, through the release check when it is on."""
         return self._check_release(record, executed) if self.release_check_on else executed
 
     def _check_release(self, record: StepRecord, executed: np.ndarray) -> np.ndarray:
