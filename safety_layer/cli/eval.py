@@ -14,6 +14,7 @@ Writes OUT/eval_info.json (lerobot's `overall`/`per_episode` keys plus `safety`)
 import json
 import logging
 import math
+import sys
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -474,9 +475,32 @@ def parse_config(cfg: SafetyEvalPipelineConfig) -> SafetyEvalPipelineConfig:
     return cfg
 
 
+def check_policy_path(argv: list[str]) -> None:
+    """Fails with the fix when `--policy.path` names a local path that holds no saved policy. Left to
+    lerobot, a missing directory reads as an invalid Hub repo id, and a training run's directory as a
+    bare missing config.json. A Hub id ("user/name", which does not exist locally) is left to lerobot."""
+    values = [arg.split("=", 1)[1] for arg in argv if arg.startswith("--policy.path=")]
+    if not values:
+        return
+    raw = values[-1]
+    path = Path(raw).expanduser()
+    if (path / "config.json").is_file():
+        return
+    if path.is_dir():
+        last = path / "checkpoints" / "last" / "pretrained_model"
+        saved = [last] if (last / "config.json").is_file() else [
+            config.parent for config in sorted(path.glob("**/pretrained_model/config.json"))]
+        hint = (f"; a training run keeps it under checkpoints/, e.g. --policy.path={saved[-1]}" if saved
+                else "; pass a `pretrained_model` directory written by lerobot-train")
+        raise SystemExit(f"--policy.path={path}: no config.json in this directory{hint}")
+    if raw.startswith(("/", ".", "~")) or raw.count("/") != 1:
+        raise SystemExit(f"--policy.path={path}: no such directory (and not a Hub repo id `user/name`)")
+
+
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
     register_third_party_plugins()
+    check_policy_path(sys.argv[1:])
     eval_safety(parse_config())
 
 

@@ -12,6 +12,7 @@ from conftest import BrightnessScorer
 from reach_kit import ENV_TYPE, save_checkpoint
 
 from safety_layer.cli.eval import (
+    check_policy_path,
     episode_metrics,
     eval_safety,
     markdown_tables,
@@ -295,3 +296,18 @@ def test_eval_loads_a_multi_camera_detector_and_logs_each_cameras_score(monkeypa
     assert [e["first_alarm_cameras"] for e in info["per_episode"]] == [["observation.images.wrist"]] * 2
     rows = rrd_entities(sorted(out.glob("**/*.rrd"))[0])
     assert rows["/safety/camera_score/wrist"] == rows["/safety/camera_score/scene"] == rows["/safety/score"] > 0
+
+
+def test_policy_path_that_holds_no_saved_policy_fails_with_the_fix(tmp_path):
+    saved = tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"
+    saved.mkdir(parents=True)
+    (saved / "config.json").write_text("{}")
+    check_policy_path([f"--policy.path={saved}"])
+    check_policy_path(["--policy.path=lerobot/act_aloha"])  # a Hub id: lerobot resolves it
+    check_policy_path(["--env.type=bowl"])
+    with pytest.raises(SystemExit, match="checkpoints/last/pretrained_model"):
+        check_policy_path([f"--policy.path={tmp_path / 'run'}"])
+    with pytest.raises(SystemExit, match="no such directory"):
+        check_policy_path([f"--policy.path={tmp_path / 'missing'}"])
+    with pytest.raises(SystemExit, match="no such directory"):
+        check_policy_path(["--policy.path=./missing/run"])
