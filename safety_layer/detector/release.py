@@ -7,7 +7,7 @@ therefore keeps a second bank, of release frames in its own feature space (z-sco
 bank's statistics), and a split-conformal level over held-out nominal episodes' release frames, one
 per episode, so the level bounds the share of nominal releases the check stops. On octo's bowl runs it
 did not pay: octo let go beside a bowl that was still sliding away, on frames that still showed the
-bowl below (README, "Safety layer").
+bowl below (docs/results-history.md, "Previous version: a release check").
 """
 
 from dataclasses import dataclass
