@@ -102,7 +102,8 @@ class SafetyLayerConfig:
     # over that level the gripper stays closed, the arm holds still and the ladder starts on the alarm.
     # Letting go cannot be undone, and a bowl moved during the transport could look nominal to the
     # all-frames bank until the apple lies on the table. Off by default: on octo's bowl runs it won as
-    # many episodes as it lost (docs/results-history.md). No effect with a detector that has no release check.
+    # many episodes as it lost (docs/results-history.md). No effect with a detector that has no release
+    # check.
     release_check: bool = False
     # Release pause (s): when the (filtered) gripper command first says open, keep that step's motion with
     # the gripper closed, then hold still this long while the detector goes on judging frames, and let go

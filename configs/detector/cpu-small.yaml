@@ -12,8 +12,8 @@ camera_rois:
 # there scored 1.3-1.5x the threshold, raising false alarms that repeated until the budget ran out.
 # Scaling the wrist member's distance by the bank's spacing (MemoryBank) took octo's nominal success
 # with the layer from 89 % to 91 % and under the paper suite from 77 % to 79 % (docs/results-history.md,
-# "Previous version: the wrist member's sparse-bank false alarms"). Not for the
-# scene camera: its held-out AUROC fell from 0.81 to 0.59 in a probe.
+# "Previous version: the wrist member's sparse-bank false alarms"). Not for the scene camera: its
+# held-out AUROC fell from 0.81 to 0.59 in a probe.
 sparse_scaling_cameras: [observation.images.wrist]
 # Release check (safety_layer/detector/release.py): the wrist member also keeps the frames on which the
 # nominal episodes first open the gripper (action[6] >= 0.5) and the 2 before each, with a level at a 5 %

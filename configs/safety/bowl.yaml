@@ -20,7 +20,8 @@ gripper:
 recovery:
   er1_hold_s: 4.5
   # >0: ER1's pause ends once the alarm has been clear this long (s). 0.5 gave octo 78 % under the paper
-  # suite against 77 % and the same nominal episodes (docs/results-history.md, "Fix 1, ending ER1's pause"): off.
+  # suite against 77 % and the same nominal episodes (docs/results-history.md, "Fix 1, ending ER1's
+  # pause"): off.
   er1_release_after_clear_s: 0.0
   er2_sigma_d: 0.02
   settle_s: 0.5
@@ -30,11 +31,12 @@ recovery:
   # After giving up, hand back once the alarm has been clear for settle_s (false: hold still to the end).
   resume_after_give_up: true
   # An alarm this soon (s) after a hand-back goes on from the next stage instead of ER1. 2.0 gave ACT the
-  # same success under anomalies (77 % pooled either way, on the paper_fixed_onset suite; docs/results-history.md, "Going
-  # on up the ladder"): off.
+  # same success under anomalies (77 % pooled either way, on the paper_fixed_onset suite;
+  # docs/results-history.md, "Going on up the ladder"): off.
   recurrence_s: 0.0
   # true: after ER1/ER2 clear, move to a start pose from the success model before handing back (safety-eval
-  # --hand_back_from_start=true). For policies that resume poorly where they were stopped (octo; docs/results-history.md).
+  # --hand_back_from_start=true). For policies that resume poorly where they were stopped (octo;
+  # docs/results-history.md).
   hand_back_from_start: false
   seed: 0
 state_key: observation.state

@@ -64,8 +64,8 @@ class RecoveryConfig:
     # stopped: octo succeeded in 14 of 33 paper-suite episodes handed back in place after ER1/ER2, and
     # in 61 of 72 that went through an ER3 reset (ACT: 39/46 and 87/93); with this on, octo's success
     # under the paper suite rose from 67 % to 73 % (eval/results/octo/base_hand_back_from_start/
-    # against base/). An alarm at the start pose escalates as if
-    # the stage had not cleared. Needs a success model.
+    # against base/). An alarm at the start pose escalates as if the stage had not cleared. Needs a
+    # success model.
     hand_back_from_start: bool = False
     seed: int = 0
 
