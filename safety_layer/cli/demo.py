@@ -11,6 +11,7 @@ skipped when its output folder holds `.demo_done`; delete that folder to redo th
 """
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -20,12 +21,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
+import numpy as np
 from tqdm import tqdm
 
 from safety_layer.cli.eval import markdown_tables
+from safety_layer.detector.data import SUCCESS_KEY
+from safety_layer.detector.train import held_out_count
 from safety_layer.recovery.success_model import load_start_poses
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+# The share of the successful policy rollouts that calibrates the detector's threshold (the rest joins
+# its bank).
+CALIBRATION_FRACTION = 0.5
 
 
 @dataclass
@@ -98,6 +105,25 @@ def _successful_rollouts(data: Path) -> int:
     return int(succeeded.sum())
 
 
+def _successful_rollout_lengths(data: Path) -> np.ndarray:
+    """Frames of each successful nominal policy rollout (read without decoding video)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    table = LeRobotDataset("local/demo_nominal", root=data / "nominal", download_videos=False).hf_dataset
+    columns = table.select_columns(["episode_index", SUCCESS_KEY]).with_format("numpy")[:]
+    episodes = np.asarray(columns["episode_index"]).reshape(-1)
+    success = np.asarray(columns[SUCCESS_KEY]).reshape(len(episodes), -1).any(axis=1)
+    return np.array([np.sum(episodes == ep) for ep in np.unique(episodes) if success[episodes == ep].any()])
+
+
+def fewest_calibration_frames(lengths: np.ndarray, fraction: float) -> int:
+    """The fewest frames the detector's calibration split of these episodes can hold: as many episodes
+    as `split_episodes` holds out, the shortest ones (0 below the 2 episodes a split needs)."""
+    if len(lengths) < 2:
+        return 0
+    return int(np.sort(lengths)[:held_out_count(len(lengths), fraction)].sum())
+
+
 def _success_model_source(data: Path, min_successes: int) -> list[str]:
     """The policy's own nominal rollouts, as in the paper; the expert demos' starts (all successful) when
     a short training schedule left the policy with too few successes to fit a GMM on."""
@@ -109,16 +135,20 @@ def _success_model_source(data: Path, min_successes: int) -> list[str]:
     return ["--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}"]
 
 
-def _detector_rollouts(data: Path) -> list[str]:
+def _detector_rollouts(data: Path, false_alarm_rate: float) -> list[str]:
     """The policy's successful nominal rollouts join the bank and calibrate the threshold, as in the
-    paper; with fewer than 2 (a short schedule) the threshold is calibrated on held-out demos instead."""
-    n_successful = _successful_rollouts(data)
-    if n_successful < 2:
-        tqdm.write(f"[note] {n_successful} successful nominal rollouts: the detector's bank and "
-                   "threshold come from the expert demos alone")
+    paper. When a short schedule left too few of them for the held-out half to certify the false-alarm
+    rate (ceil(1 / rate) - 1 frames, whichever episodes the split holds out), the bank and threshold come
+    from the expert demos alone."""
+    lengths = _successful_rollout_lengths(data)
+    needed = math.ceil(1 / false_alarm_rate) - 1
+    if fewest_calibration_frames(lengths, CALIBRATION_FRACTION) < needed:
+        tqdm.write(f"[note] {len(lengths)} successful nominal rollouts ({int(lengths.sum())} frames) cannot "
+                   f"calibrate a {false_alarm_rate} false-alarm rate (a held-out half needs {needed} frames): "
+                   "the detector's bank and threshold come from the expert demos alone")
         return []
     return ["--rollouts.repo_id=local/demo_nominal", f"--rollouts.root={data / 'nominal'}",
-            "--threshold.calibration_fraction=0.5"]
+            f"--threshold.calibration_fraction={CALIBRATION_FRACTION}"]
 
 
 def build_steps(cfg: DemoConfig) -> list[Step]:
@@ -144,7 +174,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                                                   "--repo_id=local/demo_anomalous"], data / "anomalous"),
         Step("train the detector", lambda: [_script("safety-train-detector"), f"--config_path={cfg.detector_config}",
                                             "--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}",
-                                            *_detector_rollouts(data),
+                                            *_detector_rollouts(data, cfg.detector_false_alarm_rate),
                                             "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
                                             f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
                                             *_camera_flags(cfg.detector_camera_keys,

@@ -149,10 +149,16 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def held_out_count(n_episodes: int, fraction: float) -> int:
+    """How many of `n_episodes` (>= 2) `split_episodes` holds out: `fraction` of them, at least one on
+    each side."""
+    return min(n_episodes - 1, max(1, round(fraction * n_episodes)))
+
+
 def split_episodes(episodes: np.ndarray, fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """(rest, held_out): a random `fraction` of episodes, at least one on each side."""
     episodes = rng.permutation(episodes)
-    n_held = min(len(episodes) - 1, max(1, round(fraction * len(episodes))))
+    n_held = held_out_count(len(episodes), fraction)
     return np.sort(episodes[n_held:]), np.sort(episodes[:n_held])
 
 

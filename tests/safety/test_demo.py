@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from safety_layer.cli import demo
+from safety_layer.detector.train import split_episodes
 
 
 def fake_eval_info(condition_pc: float) -> dict:
@@ -55,9 +56,10 @@ def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_
     detector_step = next(s for s in demo.build_steps(demo.DemoConfig(output_dir=tmp_path))
                          if s.name == "train the detector")
     rollouts = f"--rollouts.root={(tmp_path / 'datasets/nominal').resolve()}"
-    for outcomes, uses_rollouts in (([True, True, False], True), ([True, False, False], False)):
-        monkeypatch.setattr(demo, "load_start_poses",
-                            lambda repo_id, root, idx, o=outcomes: (np.zeros((3, 3)), np.array(o)))
+    # The demo's 2 % rate needs 49 calibration frames, and half of 3 successful rollouts is 2 of them:
+    # 2 x 30 frames can certify it; 20 + 21 cannot (a fresh-clone demo once failed on 41); 1 cannot split.
+    for lengths, uses_rollouts in (([30, 30, 30], True), ([20, 21, 30], False), ([100], False)):
+        monkeypatch.setattr(demo, "_successful_rollout_lengths", lambda data, n=lengths: np.array(n))
         command = detector_step.command()
         assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in command
         assert (rollouts in command) == uses_rollouts
@@ -68,3 +70,12 @@ def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_
     command = wrist_only.command()
     assert "--camera_key=observation.images.wrist" in command
     assert not any(a.startswith(("--camera_keys", "--motion")) for a in command)
+
+
+def test_fewest_calibration_frames_bounds_every_split_the_detector_can_make():
+    lengths = np.array([12, 40, 25, 31, 18, 60, 22])
+    fewest = demo.fewest_calibration_frames(lengths, 0.5)
+    rng = np.random.default_rng(0)
+    held_frames = [lengths[split_episodes(np.arange(len(lengths)), 0.5, rng)[1]].sum() for _ in range(200)]
+    assert fewest == 12 + 18 + 22 + 25 == min(held_frames)  # 4 of 7 held out; some split holds the shortest
+    assert demo.fewest_calibration_frames(np.array([50]), 0.5) == 0
