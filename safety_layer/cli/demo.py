@@ -177,6 +177,10 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                                             *_detector_rollouts(data, cfg.detector_false_alarm_rate),
                                             "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
                                             f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
+                                            # No release bank: its 5 % level needs 19 calibration releases,
+                                            # more than the demo holds out, and the layer's release check
+                                            # is off in the preset.
+                                            "--release.camera_key=null",
                                             *_camera_flags(cfg.detector_camera_keys,
                                                            cfg.detector_motion_camera_key),
                                             f"--output_dir={out / 'detector'}"], out / "detector"),

@@ -65,6 +65,7 @@ def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_
         assert (rollouts in command) == uses_rollouts
         assert "--camera_keys=[observation.images.wrist,observation.images.scene]" in command
         assert "--motion.camera_key=observation.images.scene" in command
+        assert "--release.camera_key=null" in command  # the demo's calibration is too small for it
     wrist_only = next(s for s in demo.build_steps(demo.DemoConfig(
         output_dir=tmp_path, detector_camera_keys=["observation.images.wrist"])) if s.name == "train the detector")
     command = wrist_only.command()
