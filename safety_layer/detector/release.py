@@ -84,8 +84,13 @@ def fit_release_check(det, bank_frames: FrameSet, calibration: FrameSet | None, 
     bank = MemoryBank(det.bank.normalize(det.features(bank_frames.frames[bank_rows])), det.bank.mean, det.bank.std)
     calibration_rows = first_open_rows(calibration, cfg.gripper_action_index, cfg.open_threshold)
     scores = bank.score(det.features(calibration.frames[calibration_rows])).numpy().astype(np.float64)
-    value, rank = _conformal_quantile(np.sort(scores), cfg.false_alarm_rate,
-                                      "calibration episodes' releases cannot certify a release false-alarm rate")
+    try:
+        value, rank = _conformal_quantile(np.sort(scores), cfg.false_alarm_rate,
+                                          "calibration episodes' releases cannot certify a release false-alarm rate")
+    except ValueError as error:
+        raise ValueError(f"{error}. Hold out more nominal episodes (--rollouts, threshold.calibration_fraction), "
+                         "raise release.false_alarm_rate, or build no release bank (--release.camera_key=null)"
+                         ) from error
     level = ThresholdResult(
         value=value, method="conformal_release",
         params={"false_alarm_rate": cfg.false_alarm_rate, "n_episodes": int(len(scores)), "rank": int(rank),

@@ -85,7 +85,7 @@ def test_too_few_releases_or_no_calibration_fail_clearly():
         fit_release_check(det, never_opens, bank, ReleaseCheckConfig(gripper_action_index=GRIPPER))
     with pytest.raises(ValueError, match="calibrated on held-out nominal episodes"):
         fit_release_check(det, bank, None, ReleaseCheckConfig(gripper_action_index=GRIPPER))
-    with pytest.raises(ValueError, match="cannot certify a release false-alarm rate"):
+    with pytest.raises(ValueError, match=r"cannot certify a release false-alarm rate .*--release.camera_key=null"):
         fit_release_check(det, bank, episodes(rng, 3, 10), ReleaseCheckConfig(gripper_action_index=GRIPPER))
     with pytest.raises(ValueError, match="has no release check"):
         make_detector(bank.frames).release_scores(bank.frames[:1])
