@@ -1,9 +1,9 @@
 """What a clean hand-back costs a policy: nominal episodes in which a scripted scorer flags the frames
 from a fixed step on for a fixed number of frames and then sees nothing, so the ladder pauses (ER1),
 escalates while the flags last (ER2, ER3), and hands back once they stop (from a start pose with
---hand_back_from_start=true). Compared, episode by episode, with the same
-seeds' nominal episodes without the layer, it measures the policy's own loss from being stopped, moved
-and reset, with no detector or anomaly involved. Every flag after the probe's own goes to safety-eval:
+--hand_back_from_start=true). Compared, episode by episode, with the same seeds' nominal episodes
+without the layer, it measures the policy's own loss from being stopped, moved and reset, with no
+detector or anomaly involved. Every flag after the probe's own goes to safety-eval:
 
     uv run python eval/handback_probe.py --alarm_step=4 --alarm_frames=2 -- --policy.path=CKPT --env.type=bowl \
         --eval.n_episodes=50 --seed=S --safety=true --success_model.path=SM --hand_back_from_start=true \

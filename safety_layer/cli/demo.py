@@ -27,7 +27,6 @@ from tqdm import tqdm
 from safety_layer.cli.eval import markdown_tables
 from safety_layer.detector.data import SUCCESS_KEY
 from safety_layer.detector.train import held_out_count
-from safety_layer.recovery.success_model import load_start_poses
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 # The share of the successful policy rollouts that calibrates the detector's threshold (the rest joins
@@ -99,12 +98,6 @@ class Step:
         (self.output / ".demo_done").write_text(f"{time.perf_counter() - started:.1f} s\n")
 
 
-def _successful_rollouts(data: Path) -> int:
-    """How many of the recorded nominal policy rollouts succeeded (read without decoding video)."""
-    _, succeeded = load_start_poses("local/demo_nominal", data / "nominal", [0, 1, 2])
-    return int(succeeded.sum())
-
-
 def _successful_rollout_lengths(data: Path) -> np.ndarray:
     """Frames of each successful nominal policy rollout (read without decoding video)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -127,7 +120,7 @@ def fewest_calibration_frames(lengths: np.ndarray, fraction: float) -> int:
 def _success_model_source(data: Path, min_successes: int) -> list[str]:
     """The policy's own nominal rollouts, as in the paper; the expert demos' starts (all successful) when
     a short training schedule left the policy with too few successes to fit a GMM on."""
-    n_successful = _successful_rollouts(data)
+    n_successful = len(_successful_rollout_lengths(data))
     if n_successful >= min_successes:
         return ["--dataset.repo_id=local/demo_nominal", f"--dataset.root={data / 'nominal'}"]
     tqdm.write(f"[note] the policy succeeded in {n_successful} nominal rollouts (< {min_successes}): "

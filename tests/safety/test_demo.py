@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from safety_layer.cli import demo
 from safety_layer.detector.train import split_episodes
@@ -33,8 +34,7 @@ def test_finished_steps_are_cached_and_the_rest_run(tmp_path, monkeypatch):
     for step in steps[:5]:  # pretend an earlier run got as far as the detector
         step.output.mkdir(parents=True)
         (step.output / ".demo_done").write_text("1 s\n")
-    monkeypatch.setattr(demo, "load_start_poses",
-                        lambda repo_id, root, idx: (np.zeros((3, 3)), np.array([True, False, False])))
+    monkeypatch.setattr(demo, "_successful_rollout_lengths", lambda data: np.array([30]))
     ran = []
 
     def fake_run(command, check, cwd):
@@ -80,3 +80,17 @@ def test_fewest_calibration_frames_bounds_every_split_the_detector_can_make():
     held_frames = [lengths[split_episodes(np.arange(len(lengths)), 0.5, rng)[1]].sum() for _ in range(200)]
     assert fewest == 12 + 18 + 22 + 25 == min(held_frames)  # 4 of 7 held out; some split holds the shortest
     assert demo.fewest_calibration_frames(np.array([50]), 0.5) == 0
+
+
+def test_successful_rollout_lengths_are_read_from_the_recorded_dataset(tmp_path):
+    features = {"observation.state": {"dtype": "float32", "shape": (3,), "names": None},
+                "next.success": {"dtype": "bool", "shape": (1,), "names": None}}
+    ds = LeRobotDataset.create(repo_id="local/demo_nominal", fps=10, features=features,
+                               root=tmp_path / "nominal", use_videos=False)
+    for length, succeeds in ((5, True), (7, False), (3, True)):
+        for t in range(length):
+            ds.add_frame({"observation.state": np.zeros(3, np.float32),
+                          "next.success": np.array([succeeds and t == length - 1]), "task": "t"})
+        ds.save_episode()
+    ds.finalize()
+    assert demo._successful_rollout_lengths(tmp_path).tolist() == [5, 3]
