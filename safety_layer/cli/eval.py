@@ -365,19 +365,8 @@ def markdown_tables(infos: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = None) -> dict:
-    """Runs the evaluation; `detector` overrides `--detector.path` with a scorer built in code."""
-    output_dir = Path(cfg.output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    if cfg.anomalies is not None:
-        if "anomalies" not in {f.name for f in fields(cfg.env)}:
-            raise ValueError(f"--anomalies={cfg.anomalies} needs an env config with an `anomalies` field; "
-                             f"env type {cfg.env.type!r} has none")
-        cfg.env.anomalies = cfg.anomalies
-    if cfg.eval.batch_size != 1:
-        logging.warning("safety-eval runs episodes one at a time (the layer judges one env's frames); "
-                        "eval.batch_size=%d is ignored", cfg.eval.batch_size)
-    set_seed(cfg.seed)
+def layer_config(cfg: SafetyEvalPipelineConfig) -> SafetyLayerConfig:
+    """The layer's config: the preset with the command line's overrides."""
     layer_cfg = resolve_preset(cfg.env.type, cfg.safety_preset)
     layer_cfg.detection = cfg.safety
     if cfg.detection_stride is not None:
@@ -392,8 +381,16 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         layer_cfg = replace(layer_cfg, release_check=cfg.release_check)
     if cfg.release_pause_s is not None:
         layer_cfg = replace(layer_cfg, release_pause_s=cfg.release_pause_s)  # re-validates
-    success_model = None
-    if cfg.safety and detector is None:
+    return layer_cfg
+
+
+def load_safety_artifacts(cfg: SafetyEvalPipelineConfig, layer_cfg: SafetyLayerConfig,
+                          detector: AnomalyScorer | None = None) -> tuple[AnomalyScorer | None, SuccessModel | None]:
+    """The detector (`detector` if given, else `--detector.path` at `--detector.threshold`) and the
+    success model the layer needs; (None, None) with `--safety=false`."""
+    if not cfg.safety:
+        return None, None
+    if detector is None:
         from safety_layer.detector import load_detector
 
         if cfg.detector.path is None:
@@ -401,11 +398,29 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         detector = load_detector(cfg.detector.path)
         if cfg.detector.threshold is not None:
             detector.use_threshold(cfg.detector.threshold)
-    if cfg.safety and cfg.success_model.path is not None:
-        success_model = SuccessModel.load(cfg.success_model.path)
-    elif cfg.safety and layer_cfg.recovery.max_resets > 0:
+    if cfg.success_model.path is not None:
+        return detector, SuccessModel.load(cfg.success_model.path)
+    if layer_cfg.recovery.max_resets > 0:
         raise ValueError("--safety=true with ER3 needs --success_model.path=DIR (fit one with "
                          "safety-fit-success-model), or a preset with recovery.max_resets: 0")
+    return detector, None
+
+
+def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = None) -> dict:
+    """Runs the evaluation; `detector` overrides `--detector.path` with a scorer built in code."""
+    output_dir = Path(cfg.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.anomalies is not None:
+        if "anomalies" not in {f.name for f in fields(cfg.env)}:
+            raise ValueError(f"--anomalies={cfg.anomalies} needs an env config with an `anomalies` field; "
+                             f"env type {cfg.env.type!r} has none")
+        cfg.env.anomalies = cfg.anomalies
+    if cfg.eval.batch_size != 1:
+        logging.warning("safety-eval runs episodes one at a time (the layer judges one env's frames); "
+                        "eval.batch_size=%d is ignored", cfg.eval.batch_size)
+    set_seed(cfg.seed)
+    layer_cfg = layer_config(cfg)
+    detector, success_model = load_safety_artifacts(cfg, layer_cfg, detector)
     envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)
     env = next(iter(next(iter(envs.values())).values()))
     max_steps = int(env.call("_max_episode_steps")[0])
@@ -419,8 +434,7 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
                                 "rename_observations_processor": {"rename_map": cfg.rename_map}})
     env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
 
-    layer = SafetyLayer.build(policy, preprocessor, postprocessor, layer_cfg, detector if cfg.safety else None,
-                              success_model)
+    layer = SafetyLayer.build(policy, preprocessor, postprocessor, layer_cfg, detector, success_model)
     action_names = [str(i) for i in range(layer_cfg.layout.action_dim)]
 
     episodes, video_paths = [], []

@@ -215,20 +215,24 @@ class ExpertActor:
         return self.expert.act(observation)
 
 
-def record(cfg: RecordConfig) -> Path:
+def record(cfg: RecordConfig, actor=None, source: str | None = None) -> Path:
+    """Records `cfg.n_episodes` episodes of `actor` (default: `--policy.path`'s policy, else the scripted
+    expert). An actor has `reset()` and `act(observation, task)`, and `seed(episode_seed)` if it needs
+    each episode's seed; `source` names it in the progress bar and summary."""
     import gymnasium as gym
 
     env = gym.make(cfg.env.gym_id, disable_env_checker=True, **cfg.env.gym_kwargs)
-    actor = PolicyActor(cfg) if cfg.policy is not None else ExpertActor(env, cfg.expert_noise)
+    if actor is None:
+        actor = PolicyActor(cfg) if cfg.policy is not None else ExpertActor(env, cfg.expert_noise)
     created = not cfg.root.exists()
     ds, anomaly_types, start_index = _open_dataset(cfg)
-    source = f"policy {cfg.policy.pretrained_path}" if cfg.policy is not None else "scripted expert"
+    source = source or (f"policy {cfg.policy.pretrained_path}" if cfg.policy is not None else "scripted expert")
     n_success = n_saved = 0
     bar = tqdm(range(cfg.n_episodes), desc=f"recording {source}", unit="ep")
     try:
         for i in bar:
             seed = cfg.seed + start_index + i
-            if isinstance(actor, ExpertActor):
+            if hasattr(actor, "seed"):
                 actor.seed(seed)
             frames, meta = record_episode(env, actor, seed, anomaly_types)
             n_success += meta["success"]
