@@ -1,0 +1,126 @@
+"""`safety-extend-detector`: add the nominal frames of a labelled LeRobot dataset (e.g. guarded rollouts,
+`eval/record_guarded.py`) to a trained detector's memory banks, keeping its backbones and thresholds.
+
+    uv run safety-extend-detector --detector.path=DET --dataset.repo_id=local/NAME --dataset.root=DIR \
+        --output_dir=OUT [--frames=after_anomaly] \
+        [--check.root=NOMINAL --check.episodes='[...]'] [--test.root=LABELLED]
+
+The thresholds were calibrated on the old banks. Give `--check` (nominal episodes the detector never
+stored, e.g. its calibration episodes, listed in its report.json) to measure the false-alarm rate at
+the operating point with both banks, and `--test` (labelled held-out episodes) for the frame metrics
+with both; both land in OUT/extension.json.
+"""
+
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import draccus
+import numpy as np
+
+from safety_layer.detector.data import FrameSet, load_frames
+from safety_layer.detector.extend import FRAME_SELECTIONS, extend_bank, member_features
+from safety_layer.detector.metrics import debounced_alarms, frame_metrics
+from safety_layer.detector.multi import MultiCameraDetector, combined_score, load_detector, member_name, score_episodes
+from safety_layer.detector.train import DatasetSpec
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class DetectorPath:
+    path: str | None = None
+    # The operating point the checks use: a stored one ("conformal", "max_f1", ...) or a score.
+    threshold: str = "conformal"
+
+
+@dataclass
+class ExtendDetectorConfig:
+    detector: DetectorPath = field(default_factory=DetectorPath)
+    # Labelled frames to add (per-frame `safety.anomaly`; false = nominal).
+    dataset: DatasetSpec = field(default_factory=DatasetSpec)
+    # `nominal`: every frame labelled nominal; `after_anomaly`: only those after an anomaly in their episode.
+    frames: str = "after_anomaly"
+    # Nominal episodes for the false-alarm rate with the old and the new banks.
+    check: DatasetSpec = field(default_factory=DatasetSpec)
+    # Labelled held-out episodes for the frame metrics with the old and the new banks.
+    test: DatasetSpec = field(default_factory=DatasetSpec)
+    output_dir: str = "outputs/detector_extended"
+    progress: bool = True
+
+
+def _members(det) -> dict:
+    return det.members if isinstance(det, MultiCameraDetector) else {member_name(det): det}
+
+
+def _camera_frames(spec: DatasetSpec, cameras, progress: bool) -> dict[str, FrameSet]:
+    return {camera: load_frames(spec.repo_id or "local/frames", spec.root, camera, spec.episodes, spec.video_backend,
+                                progress) for camera in cameras}
+
+
+def _scores(det, frames: dict[str, FrameSet]) -> np.ndarray:
+    return combined_score(score_episodes(det, frames))
+
+
+def _false_alarms(det, frames: dict[str, FrameSet]) -> dict:
+    """Frame false-alarm rate and the share of episodes with a debounced alarm, on nominal episodes."""
+    scores, episode_index = _scores(det, frames), next(iter(frames.values())).episode_index
+    alarmed = [debounced_alarms(scores[episode_index == e], det.threshold, det.debounce_n, det.debounce_m).any()
+               for e in np.unique(episode_index)]
+    return {"n_frames": int(scores.size), "frame_false_alarm_rate": float(np.mean(scores >= det.threshold)),
+            "n_episodes": len(alarmed), "episode_alarm_rate": float(np.mean(alarmed))}
+
+
+def extend_detector(cfg: ExtendDetectorConfig) -> dict:
+    """Writes the extended detector to `cfg.output_dir`; returns what was added and the checks."""
+    if cfg.detector.path is None:
+        raise ValueError("give the detector to extend: --detector.path=DIR (written by safety-train-detector)")
+    if not (cfg.dataset.repo_id or cfg.dataset.root):
+        raise ValueError("give the labelled frames to add: --dataset.repo_id=local/NAME --dataset.root=DIR")
+    if cfg.frames not in FRAME_SELECTIONS:
+        raise ValueError(f"--frames={cfg.frames}: choose one of {FRAME_SELECTIONS}")
+    old, new = load_detector(cfg.detector.path), load_detector(cfg.detector.path)
+    saved_operating_point = new.threshold, new.threshold_info  # the artifact keeps its default
+    for det in (old, new):
+        det.use_threshold(cfg.detector.threshold)
+    cameras = list(dict.fromkeys(m.camera_key for m in _members(new).values()))
+    added = _camera_frames(cfg.dataset, cameras, cfg.progress)
+    info: dict = {"source": {"repo_id": cfg.dataset.repo_id, "root": cfg.dataset.root, "episodes": cfg.dataset.episodes,
+                             "frames": cfg.frames}, "base_detector": str(cfg.detector.path), "members": {}}
+    for name, member in _members(new).items():
+        features = member_features(member, added[member.camera_key], cfg.frames)
+        before = len(member.bank)
+        if len(features):
+            member.bank = extend_bank(member.bank, features)
+        info["members"][name] = {"bank_before": before, "added": len(features), "bank_after": len(member.bank)}
+        log.info("%s: %d entries added to the bank's %d", name, len(features), before)
+    info["operating_point"] = {"method": cfg.detector.threshold, "threshold": new.threshold}
+    if cfg.check.repo_id or cfg.check.root:
+        frames = _camera_frames(cfg.check, cameras, cfg.progress)
+        info["check"] = {"old": _false_alarms(old, frames), "new": _false_alarms(new, frames)}
+    if cfg.test.repo_id or cfg.test.root:
+        frames = _camera_frames(cfg.test, cameras, cfg.progress)
+        labels = next(iter(frames.values())).anomaly
+        if labels is None:
+            raise ValueError(f"--test {cfg.test.root or cfg.test.repo_id} has no per-frame 'safety.anomaly' labels")
+        info["test"] = {name: frame_metrics(labels, _scores(det, frames), det.threshold)
+                        for name, det in (("old", old), ("new", new))}
+    new.threshold, new.threshold_info = saved_operating_point
+    new.extra = {**new.extra, "extension": info}
+    out = Path(cfg.output_dir)
+    new.save_pretrained(out)
+    (out / "extension.json").write_text(json.dumps({"config": asdict(cfg), **info}, indent=2, default=float))
+    return info
+
+
+@draccus.wrap()
+def main(cfg: ExtendDetectorConfig) -> None:
+    logging.basicConfig(level=logging.INFO)
+    info = extend_detector(cfg)
+    print(json.dumps(info, indent=2, default=float))
+    print(f"extended detector written to {cfg.output_dir}")
+
+
+if __name__ == "__main__":
+    main()
