@@ -20,7 +20,7 @@ import draccus
 import numpy as np
 
 from safety_layer.detector.data import FrameSet, load_frames
-from safety_layer.detector.extend import FRAME_SELECTIONS, extend_bank, member_features
+from safety_layer.detector.extend import FRAME_SELECTIONS, extend_bank, member_features, without_episodes_of_types
 from safety_layer.detector.metrics import debounced_alarms, frame_metrics
 from safety_layer.detector.multi import MultiCameraDetector, combined_score, load_detector, member_name, score_episodes
 from safety_layer.detector.train import DatasetSpec
@@ -42,6 +42,8 @@ class ExtendDetectorConfig:
     dataset: DatasetSpec = field(default_factory=DatasetSpec)
     # `nominal`: every frame labelled nominal; `after_anomaly`: only those after an anomaly in their episode.
     frames: str = "after_anomaly"
+    # Leave out the episodes of these anomaly types, e.g. those that leave the scene changed.
+    exclude_types: list[str] = field(default_factory=list)
     # Nominal episodes for the false-alarm rate with the old and the new banks.
     check: DatasetSpec = field(default_factory=DatasetSpec)
     # Labelled held-out episodes for the frame metrics with the old and the new banks.
@@ -85,9 +87,10 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
     for det in (old, new):
         det.use_threshold(cfg.detector.threshold)
     cameras = list(dict.fromkeys(m.camera_key for m in _members(new).values()))
-    added = _camera_frames(cfg.dataset, cameras, cfg.progress)
+    added = {camera: without_episodes_of_types(frames, cfg.exclude_types)
+             for camera, frames in _camera_frames(cfg.dataset, cameras, cfg.progress).items()}
     info: dict = {"source": {"repo_id": cfg.dataset.repo_id, "root": cfg.dataset.root, "episodes": cfg.dataset.episodes,
-                             "frames": cfg.frames}, "base_detector": str(cfg.detector.path), "members": {}}
+                             "frames": cfg.frames, "exclude_types": cfg.exclude_types}, "base_detector": str(cfg.detector.path), "members": {}}
     for name, member in _members(new).items():
         features = member_features(member, added[member.camera_key], cfg.frames)
         before = len(member.bank)

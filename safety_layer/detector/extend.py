@@ -41,6 +41,21 @@ def nominal_mask(frames: FrameSet, selection: str = "nominal", history: int = 0)
     return keep
 
 
+def without_episodes_of_types(frames: FrameSet, types: list[str]) -> FrameSet:
+    """`frames` less the episodes with an anomalous frame of one of `types`. For anomalies that leave the
+    scene changed (a bowl put back elsewhere, a bowl moved) the views after them are labelled nominal,
+    yet an arm heading for the bowl's old spot sees what the anomaly itself showed: an empty table."""
+    if not types:
+        return frames
+    if frames.anomaly_type is None:
+        raise ValueError("the dataset has no per-frame 'safety.anomaly_type', so episodes cannot be left out by type")
+    unknown = set(types) - set(frames.type_names)
+    if unknown:
+        raise ValueError(f"anomaly type(s) {sorted(unknown)} are not among the dataset's types {frames.type_names}")
+    ids = [1 + frames.type_names.index(name) for name in types]
+    return frames.select(~np.isin(frames.episode_index, np.unique(frames.episode_index[np.isin(frames.anomaly_type, ids)])))
+
+
 def extend_bank(bank: MemoryBank, raw_features: torch.Tensor) -> MemoryBank:
     """`bank` with `raw_features` added, z-scored with the bank's statistics; the index kind and its
     parameters stay, and a sparse-scaled bank's spacings are measured again over all its entries."""

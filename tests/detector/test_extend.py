@@ -11,7 +11,7 @@ from safety_layer import MultiCameraDetector, load_detector
 from safety_layer.cli.extend_detector import ExtendDetectorConfig, extend_detector
 from safety_layer.detector.backbone import build_backbone
 from safety_layer.detector.data import FrameSet, load_frames
-from safety_layer.detector.extend import extend_bank, member_features, nominal_mask
+from safety_layer.detector.extend import extend_bank, member_features, nominal_mask, without_episodes_of_types
 from safety_layer.detector.motion import MotionDetector, lagged_differences
 from safety_layer.detector.train import DatasetSpec
 
@@ -113,3 +113,15 @@ def test_the_command_names_what_is_missing(tmp_path):
     cfg.detector.path = str(tmp_path)
     with pytest.raises(ValueError, match="--dataset.repo_id=local/NAME"):
         extend_detector(cfg)
+
+
+def test_episodes_of_excluded_anomaly_types_are_left_out():
+    F, T = False, True
+    frames = _labelled([[F, T, F], [F, T, T, F], [F, F]])
+    frames.anomaly_type = np.array([0, 1, 0, 0, 2, 2, 0, 0, 0])
+    frames.type_names = ["bowl_covered", "bowl_moved"]
+    kept = without_episodes_of_types(frames, ["bowl_moved"])
+    assert kept.episodes.tolist() == [0, 2]
+    assert without_episodes_of_types(frames, []) is frames
+    with pytest.raises(ValueError, match="not among the dataset's types"):
+        without_episodes_of_types(frames, ["bowl_mvoed"])

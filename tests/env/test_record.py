@@ -82,3 +82,25 @@ def test_interrupt_keeps_finished_episodes(tmp_path, monkeypatch):
     ds = LeRobotDataset("local/test", root=root, video_backend="pyav")
     assert ds.meta.total_episodes == 1 and len(ds) == episode_meta(root)[0]["length"]
     assert ds[len(ds) - 1]["observation.state"].shape == (STATE_DIM,)
+
+
+def test_a_given_actor_is_recorded_with_each_episode_seed(tmp_path):
+    class StillActor:  # what a guarded policy's actor looks like to the recorder
+        def __init__(self):
+            self.seeds, self.resets = [], 0
+
+        def seed(self, seed):
+            self.seeds.append(seed)
+
+        def reset(self):
+            self.resets += 1
+
+        def act(self, observation, task):
+            return np.zeros(7, np.float32)
+
+    root, actor = tmp_path / "ds", StillActor()
+    rec.record(make_cfg(root, n_episodes=2, seed=5, env=BowlEnvConfig(episode_length=4)), actor=actor, source="still")
+    assert actor.seeds == [5, 6] and actor.resets == 2
+    assert [m["seed"] for m in episode_meta(root)] == [5, 6]
+    actions = LeRobotDataset("local/test", root=root, video_backend="pyav").hf_dataset.with_format("numpy")["action"]
+    assert len(actions) == 8 and not np.any(actions)
