@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from lerobot.utils.import_utils import register_third_party_plugins
+from lerobot.utils.random_utils import set_seed
 from lerobot_env_bowl.record import PolicyActor, RecordConfig, record
 
 from safety_layer.cli.eval import layer_config, load_safety_artifacts, parse_config
@@ -31,7 +32,10 @@ class GuardedActor:
         self._episode_seed: int | None = None
 
     def seed(self, seed: int) -> None:
+        """Each episode's seed also reseeds torch, numpy and random, as safety-eval's paired episodes do,
+        so a stochastic policy's episode replays the same whatever was recorded before it."""
         self._episode_seed = seed
+        set_seed(seed)
 
     def reset(self) -> None:
         self.layer.reset(episode_seed=self._episode_seed)

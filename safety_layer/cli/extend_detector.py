@@ -48,6 +48,9 @@ class ExtendDetectorConfig:
     check: DatasetSpec = field(default_factory=DatasetSpec)
     # Labelled held-out episodes for the frame metrics with the old and the new banks.
     test: DatasetSpec = field(default_factory=DatasetSpec)
+    # The detector the checks call "old" (default: --detector.path); after chained extensions, the one
+    # before the first.
+    compare_with: str | None = None
     output_dir: str = "outputs/detector_extended"
     progress: bool = True
 
@@ -82,7 +85,7 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
         raise ValueError("give the labelled frames to add: --dataset.repo_id=local/NAME --dataset.root=DIR")
     if cfg.frames not in FRAME_SELECTIONS:
         raise ValueError(f"--frames={cfg.frames}: choose one of {FRAME_SELECTIONS}")
-    old, new = load_detector(cfg.detector.path), load_detector(cfg.detector.path)
+    old, new = load_detector(cfg.compare_with or cfg.detector.path), load_detector(cfg.detector.path)
     saved_operating_point = new.threshold, new.threshold_info  # the artifact keeps its default
     for det in (old, new):
         det.use_threshold(cfg.detector.threshold)
@@ -90,7 +93,8 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
     added = {camera: without_episodes_of_types(frames, cfg.exclude_types)
              for camera, frames in _camera_frames(cfg.dataset, cameras, cfg.progress).items()}
     info: dict = {"source": {"repo_id": cfg.dataset.repo_id, "root": cfg.dataset.root, "episodes": cfg.dataset.episodes,
-                             "frames": cfg.frames, "exclude_types": cfg.exclude_types}, "base_detector": str(cfg.detector.path), "members": {}}
+                             "frames": cfg.frames, "exclude_types": cfg.exclude_types}, "base_detector": str(cfg.detector.path),
+            "checks_compare_with": str(cfg.compare_with or cfg.detector.path), "members": {}}
     for name, member in _members(new).items():
         features = member_features(member, added[member.camera_key], cfg.frames)
         before = len(member.bank)

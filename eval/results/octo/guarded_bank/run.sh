@@ -27,7 +27,8 @@ uv run safety-extend-detector --detector.path=${DET}_a --detector.threshold=conf
     --dataset.repo_id=local/guarded_paper_b --dataset.root=$OUT/paper_b --output_dir=$DET \
     --check.repo_id=local/policy_nominal --check.root=outputs/safety_eval_octo/nominal_rollouts \
     --check.episodes="$calibration" \
-    --test.repo_id=local/bowl_expert_paper_test --test.root=datasets/bowl_expert_paper_test --progress=false "$@"
+    --test.repo_id=local/bowl_expert_paper_test --test.root=datasets/bowl_expert_paper_test \
+    --compare_with=outputs/detector_octo --progress=false "$@"
 cp ${DET}_a/extension.json $RESULTS/extension_a.json; cp $DET/extension.json $RESULTS/extension.json
 for seed in 200000 300000 400000 500000 600000 700000 800000 900000; do
   dir=$RESULTS/seed_$seed; mkdir -p $dir
