@@ -2,13 +2,14 @@
 `eval/record_guarded.py`) to a trained detector's memory banks, keeping its backbones and thresholds.
 
     uv run safety-extend-detector --detector.path=DET --dataset.repo_id=local/NAME --dataset.root=DIR \
-        --output_dir=OUT [--frames=after_anomaly] \
-        [--check.root=NOMINAL --check.episodes='[...]'] [--test.root=LABELLED]
+        --output_dir=OUT [--frames=after_anomaly] [--exclude_types='[bowl_moved]'] \
+        [--check.root=NOMINAL --check.episodes='[...]'] [--test.root=LABELLED] [--compare_with=FIRST_DET]
 
 The thresholds were calibrated on the old banks. Give `--check` (nominal episodes the detector never
 stored, e.g. its calibration episodes, listed in its report.json) to measure the false-alarm rate at
 the operating point with both banks, and `--test` (labelled held-out episodes) for the frame metrics
-with both; both land in OUT/extension.json.
+with both; both land in OUT/extension.json. The artifact lists every extension it went through under
+`extensions` in its config.
 """
 
 import json
@@ -20,9 +21,20 @@ import draccus
 import numpy as np
 
 from safety_layer.detector.data import FrameSet, load_frames
-from safety_layer.detector.extend import FRAME_SELECTIONS, extend_bank, member_features, without_episodes_of_types
+from safety_layer.detector.extend import (
+    FRAME_SELECTIONS,
+    extend_bank,
+    member_features,
+    without_episodes_of_types,
+)
 from safety_layer.detector.metrics import debounced_alarms, frame_metrics
-from safety_layer.detector.multi import MultiCameraDetector, combined_score, load_detector, member_name, score_episodes
+from safety_layer.detector.multi import (
+    MultiCameraDetector,
+    combined_score,
+    load_detector,
+    member_name,
+    score_episodes,
+)
 from safety_layer.detector.train import DatasetSpec
 
 log = logging.getLogger(__name__)
@@ -92,9 +104,10 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
     cameras = list(dict.fromkeys(m.camera_key for m in _members(new).values()))
     added = {camera: without_episodes_of_types(frames, cfg.exclude_types)
              for camera, frames in _camera_frames(cfg.dataset, cameras, cfg.progress).items()}
-    info: dict = {"source": {"repo_id": cfg.dataset.repo_id, "root": cfg.dataset.root, "episodes": cfg.dataset.episodes,
-                             "frames": cfg.frames, "exclude_types": cfg.exclude_types}, "base_detector": str(cfg.detector.path),
-            "checks_compare_with": str(cfg.compare_with or cfg.detector.path), "members": {}}
+    source = {"repo_id": cfg.dataset.repo_id, "root": cfg.dataset.root, "episodes": cfg.dataset.episodes,
+              "frames": cfg.frames, "exclude_types": cfg.exclude_types}
+    info: dict = {"source": source, "base_detector": str(cfg.detector.path),
+                  "checks_compare_with": str(cfg.compare_with or cfg.detector.path), "members": {}}
     for name, member in _members(new).items():
         features = member_features(member, added[member.camera_key], cfg.frames)
         before = len(member.bank)
@@ -114,7 +127,8 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
         info["test"] = {name: frame_metrics(labels, _scores(det, frames), det.threshold)
                         for name, det in (("old", old), ("new", new))}
     new.threshold, new.threshold_info = saved_operating_point
-    new.extra = {**new.extra, "extension": info}
+    # Every extension so far, oldest first, so a chained artifact says what its banks hold.
+    new.extra = {**new.extra, "extensions": [*new.extra.get("extensions", []), info]}
     out = Path(cfg.output_dir)
     new.save_pretrained(out)
     (out / "extension.json").write_text(json.dumps({"config": asdict(cfg), **info}, indent=2, default=float))

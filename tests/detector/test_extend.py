@@ -98,6 +98,8 @@ def test_the_command_extends_every_member_and_reports_the_checks_with_both_banks
     assert extended.threshold == base.threshold and extended.normalizers == base.normalizers
     views = {key: load_frames("local/val", val_root, key, progress=False).frames[~added.anomaly] for key in (WRIST, SCENE)}
     np.testing.assert_allclose(extended.score(views), 0.0, atol=1e-2)
+    stored = json.loads((tmp_path / "extended" / "multi_camera.json").read_text())
+    assert [e["members"][WRIST]["added"] for e in stored["extensions"]] == [n_nominal]
     written = json.loads((tmp_path / "extended" / "extension.json").read_text())
     for check in ("check", "test"):
         assert set(written[check]) == {"old", "new"}
