@@ -27,7 +27,7 @@ from safety_layer.detector.extend import (
     member_features,
     without_episodes_of_types,
 )
-from safety_layer.detector.metrics import debounced_alarms, frame_metrics
+from safety_layer.detector.metrics import frame_metrics, rollout_metrics
 from safety_layer.detector.multi import (
     MultiCameraDetector,
     combined_score,
@@ -83,10 +83,9 @@ def _scores(det, frames: dict[str, FrameSet]) -> np.ndarray:
 def _false_alarms(det, frames: dict[str, FrameSet]) -> dict:
     """Frame false-alarm rate and the share of episodes with a debounced alarm, on nominal episodes."""
     scores, episode_index = _scores(det, frames), next(iter(frames.values())).episode_index
-    alarmed = [debounced_alarms(scores[episode_index == e], det.threshold, det.debounce_n, det.debounce_m).any()
-               for e in np.unique(episode_index)]
+    rollouts = rollout_metrics(episode_index, None, scores, det.threshold, det.debounce_n, det.debounce_m)
     return {"n_frames": int(scores.size), "frame_false_alarm_rate": float(np.mean(scores >= det.threshold)),
-            "n_episodes": len(alarmed), "episode_alarm_rate": float(np.mean(alarmed))}
+            "n_episodes": rollouts["n_nominal_rollouts"], "episode_alarm_rate": 1.0 - rollouts["tnr"]}
 
 
 def extend_detector(cfg: ExtendDetectorConfig) -> dict:
