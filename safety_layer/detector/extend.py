@@ -53,7 +53,8 @@ def without_episodes_of_types(frames: FrameSet, types: list[str]) -> FrameSet:
     if unknown:
         raise ValueError(f"anomaly type(s) {sorted(unknown)} are not among the dataset's types {frames.type_names}")
     ids = [1 + frames.type_names.index(name) for name in types]
-    return frames.select(~np.isin(frames.episode_index, np.unique(frames.episode_index[np.isin(frames.anomaly_type, ids)])))
+    excluded = np.unique(frames.episode_index[np.isin(frames.anomaly_type, ids)])
+    return frames.select(~np.isin(frames.episode_index, excluded))
 
 
 def extend_bank(bank: MemoryBank, raw_features: torch.Tensor) -> MemoryBank:
@@ -71,8 +72,7 @@ def member_features(det: AnomalyDetector, frames: FrameSet, selection: str) -> t
     frames, a temporal member's of each frame's difference to the frame `lag` earlier."""
     if isinstance(det, MotionDetector):
         keep = nominal_mask(frames, selection, history=det.lag)
-        differences = lagged_differences(frames.frames, frames.episode_index, frame_index=frames.frame_index,
-                                         lag=det.lag)
-        return det.features(differences[keep]) if keep.any() else torch.empty(0, det.feature_dim)
-    keep = nominal_mask(frames, selection)
-    return det.features(frames.frames[keep]) if keep.any() else torch.empty(0, det.feature_dim)
+        inputs = lagged_differences(frames.frames, frames.episode_index, frame_index=frames.frame_index, lag=det.lag)
+    else:
+        keep, inputs = nominal_mask(frames, selection), frames.frames
+    return det.features(inputs[keep]) if keep.any() else torch.empty(0, det.feature_dim)
