@@ -6,12 +6,15 @@
 Scores the detector's held-out nominal calibration episodes (named in its report) and a labelled test
 set with every member, through the same `score_views` the safety layer calls, then combines the members
 by each rule, sets each rule's split-conformal threshold at `--false_alarm_rate` on the calibration
-frames, and reports frame AUROC, precision / recall / F1 and false-positive rate at that threshold, and
-AUROC and recall per anomaly type:
+frames, and reports frame AUROC, precision / recall / F1 and false-positive rate at that threshold, the
+debounced per-rollout TPR on the test episodes and TNR on the calibration episodes (in-sample, as the
+trainer's report gives it), and AUROC and recall per anomaly type:
 
-- `max_normalized`: the shipped rule, the largest of score / member normalizer (its 1 % quantile);
+- `max_normalized`: the default combination (`max_ratio`), the largest of score / member normalizer (the
+  member's 1 % quantile);
 - `min_p`: the smallest conformal p-value, each member's score ranked among its own calibration scores,
-  so every member is in the same units over its whole range, not only at one quantile;
+  so every member is in the same units over its whole range, not only at one quantile
+  (`safety-train-detector --combination=min_p` ships it);
 - `sum_normalized`: the sum of the normalised scores.
 """
 
@@ -23,16 +26,9 @@ import torch
 from emit import emit
 from member_scores import detector_and_calibration, labelled_scores
 
-from safety_layer.detector.metrics import frame_metrics, per_type_metrics
-from safety_layer.detector.multi import combined_score
+from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
+from safety_layer.detector.multi import combined_score, conformal_p_values
 from safety_layer.detector.threshold import conformal_threshold
-
-
-def conformal_p_values(scores: np.ndarray, calibration: np.ndarray) -> np.ndarray:
-    """(1 + #calibration scores >= s) / (n + 1) for each s: the conformal p-value of a nominal score."""
-    ranked = np.sort(calibration)
-    at_least = len(ranked) - np.searchsorted(ranked, scores, side="left")
-    return (1.0 + at_least) / (len(ranked) + 1.0)
 
 
 def combine(rule: str, scores: dict[str, np.ndarray], calibration: dict[str, np.ndarray]) -> np.ndarray:
@@ -59,14 +55,19 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    det, calibration = detector_and_calibration(args.detector_path, args.rollouts_root, "nothing to combine")
+    det, calibration, calibration_episodes = detector_and_calibration(args.detector_path, args.rollouts_root,
+                                                                      "nothing to combine")
     test, labelled = labelled_scores(det, args.test_root)
+    n, m = det.debounce_n, det.debounce_m
     results = {}
     for rule in RULES:
-        threshold = conformal_threshold(combine(rule, calibration, calibration), args.false_alarm_rate).value
+        nominal = combine(rule, calibration, calibration)
+        threshold = conformal_threshold(nominal, args.false_alarm_rate).value
         scores = combine(rule, test, calibration)
         by_type = per_type_metrics(labelled.anomaly, labelled.anomaly_type, scores, threshold, labelled.type_name)
         results[rule] = {"threshold": threshold, "frames": frame_metrics(labelled.anomaly, scores, threshold),
+                         "rollouts": rollout_metrics(labelled.episode_index, labelled.anomaly, scores, threshold, n, m),
+                         "nominal_rollouts": rollout_metrics(calibration_episodes, None, nominal, threshold, n, m),
                          "by_type": {t: {k: m.get(k) for k in ("auroc_vs_nominal", "recall")}
                                      for t, m in by_type.items() if t != "none"}}
     emit({"detector": str(args.detector_path), "test": str(args.test_root), "n_calibration_frames":

@@ -39,7 +39,7 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    det, calibration = detector_and_calibration(args.detector_path, args.rollouts_root, "no budget to share")
+    det, calibration, _ = detector_and_calibration(args.detector_path, args.rollouts_root, "no budget to share")
     labelled = {split: labelled_scores(det, root) for split, root in (("val", args.val_root), ("test", args.test_root))}
 
     def evaluate(levels: dict[str, float], split: str) -> tuple[dict, float]:

@@ -13,14 +13,18 @@ from safety_layer.detector.multi import MultiCameraDetector, score_episodes
 
 
 def detector_and_calibration(detector_path: Path, rollouts_root: Path, purpose: str
-                             ) -> tuple[MultiCameraDetector, dict[str, np.ndarray]]:
-    """The multi-member detector and each member's scores of its calibration episodes."""
+                             ) -> tuple[MultiCameraDetector, dict[str, np.ndarray], np.ndarray]:
+    """The multi-member detector, each member's scores of its calibration episodes and their episode
+    index. Members are scored as score / normalizer whatever the detector's own combination, so every
+    rule starts from the same numbers (a rank among calibration scores is the same in either unit)."""
     det = load_detector(detector_path)
     if not isinstance(det, MultiCameraDetector):
         raise SystemExit(f"{detector_path} holds a single detector: there is {purpose}")
+    det.combination = "max_ratio"
     episodes = json.loads((detector_path / "report.json").read_text())["splits"]["calibration_episodes"]
-    return det, score_episodes(det, {k: load_frames("local/calibration", rollouts_root, k, episodes=episodes,
-                                                   progress=False) for k in det.camera_keys})
+    frames = {k: load_frames("local/calibration", rollouts_root, k, episodes=episodes, progress=False)
+              for k in det.camera_keys}
+    return det, score_episodes(det, frames), next(iter(frames.values())).episode_index
 
 
 def labelled_scores(det: MultiCameraDetector, root: Path) -> tuple[dict[str, np.ndarray], FrameSet]:

@@ -3,10 +3,16 @@
 A wrist camera sees what the gripper is about to touch (an occluded lens, blur, a lid on the bowl),
 a fixed scene camera sees the table (a bowl taken away, flipped or moved while the wrist looks
 elsewhere), and a temporal member on the fixed camera sees a bowl that is being shaken or pushed.
-Each member keeps its own backbone, bank and statistics; its score is divided by its own per-frame
-nominal quantile (its `conformal` threshold), so every member speaks in the same units, and the
-frames are anomalous iff the largest of those ratios reaches the combined threshold, which is
-calibrated on the combined scores of the same held-out nominal episodes.
+Each member keeps its own backbone, bank and statistics. Its score is put in units shared by all
+members, and the frames are anomalous iff the largest member's reaches the combined threshold, which is
+calibrated on the combined scores of the same held-out nominal episodes. Two ways to share units
+(`combination`):
+
+- `max_ratio`: a member's score divided by its own per-frame nominal quantile (its `conformal`
+  threshold), so the members agree at that one quantile;
+- `min_p`: -log10 of a member's conformal p-value, its score ranked among its own scores of the
+  held-out nominal frames, so the members agree over their whole range: the largest is the smallest
+  p-value. Scores above all of a member's calibration scores share its smallest p-value, 1/(n+1).
 
 Members are named: a frame detector by its camera key, a temporal one by `motion_member_name(camera)`.
 """
@@ -16,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors.numpy import load_file, save_file
 
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.detector import (
@@ -29,11 +36,33 @@ from safety_layer.detector.motion import MotionDetector
 
 FORMAT_VERSION = 1
 DETECTOR_KINDS = {cls.kind: cls for cls in (AnomalyDetector, MotionDetector)}
+CALIBRATION_SCORES_FILE = "calibration_scores.safetensors"
+COMBINATIONS = {"max_ratio": "max over members of score / member normalizer",
+                "min_p": "-log10 of the smallest conformal p-value over members"}
 
 
 def combined_score(member_scores: dict[str, np.ndarray]) -> np.ndarray:
     """The score the threshold applies to: the largest member's, per frame."""
     return np.max(np.stack([np.asarray(s, dtype=np.float64) for s in member_scores.values()]), axis=0)
+
+
+def conformal_p_values(scores: np.ndarray, calibration: np.ndarray) -> np.ndarray:
+    """(1 + #calibration scores >= s) / (n + 1) for each s: the conformal p-value of a nominal score
+    among n exchangeable nominal calibration scores."""
+    ranked = np.sort(np.asarray(calibration, dtype=np.float64))
+    at_least = len(ranked) - np.searchsorted(ranked, np.asarray(scores, dtype=np.float64), side="left")
+    return (1.0 + at_least) / (len(ranked) + 1.0)
+
+
+def member_units(raw_scores: dict[str, np.ndarray], combination: str, normalizers: dict[str, float],
+                 calibration_scores: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Each member's raw score in the units its combination shares (float64): score / normalizer for
+    `max_ratio`, -log10 of its conformal p-value among its calibration scores for `min_p`."""
+    if combination == "max_ratio":
+        return {name: np.asarray(s, dtype=np.float64) / normalizers[name] for name, s in raw_scores.items()}
+    if combination == "min_p":
+        return {name: -np.log10(conformal_p_values(s, calibration_scores[name])) for name, s in raw_scores.items()}
+    raise ValueError(f"unknown combination {combination!r}; choose one of {sorted(COMBINATIONS)}")
 
 
 def score_episodes(det, frames: dict) -> dict[str, np.ndarray]:
@@ -65,10 +94,14 @@ def member_name(det: AnomalyDetector) -> str:
 
 
 class MultiCameraDetector:
-    """Named `AnomalyDetector`s (per camera, and temporal); anomalous iff max score_i / normalizer_i >= threshold."""
+    """Named `AnomalyDetector`s (per camera, and temporal); anomalous iff the largest member's score, in
+    the units `combination` gives them, reaches the threshold. `min_p` needs each member's scores of the
+    held-out nominal calibration frames (`calibration_scores`); with `max_ratio` they are optional and
+    kept, so a later probe can compare the two on the same frames."""
 
     def __init__(self, members: dict[str, AnomalyDetector], normalizers: dict[str, float], threshold: float = 1.0,
-                 threshold_info: dict | None = None, debounce_n: int = 2, debounce_m: int = 3, extra: dict | None = None):
+                 threshold_info: dict | None = None, debounce_n: int = 2, debounce_m: int = 3, extra: dict | None = None,
+                 combination: str = "max_ratio", calibration_scores: dict[str, np.ndarray] | None = None):
         if len(members) < 2:
             raise ValueError(f"a multi-camera detector needs >= 2 members, got {sorted(members)}")
         for name, det in members.items():
@@ -81,6 +114,11 @@ class MultiCameraDetector:
         if bad:
             raise ValueError(f"camera score normalizers must be finite and > 0, got {bad}")
         NofMDebounce(debounce_n, debounce_m)  # validates n, m
+        if combination not in COMBINATIONS:
+            raise ValueError(f"unknown combination {combination!r}; choose one of {sorted(COMBINATIONS)}")
+        if combination == "min_p" or calibration_scores is not None:
+            calibration_scores = _checked_calibration_scores(calibration_scores, members)
+        self.combination, self.calibration_scores = combination, calibration_scores
         self.members, self.normalizers = dict(members), {k: float(v) for k, v in normalizers.items()}
         self.threshold, self.threshold_info = float(threshold), threshold_info or {}
         self.debounce_n, self.debounce_m = debounce_n, debounce_m
@@ -91,12 +129,14 @@ class MultiCameraDetector:
         return tuple(dict.fromkeys(det.camera_key for det in self.members.values()))
 
     def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """{member name: score / normalizer} for a dict of each camera's uint8 (B, H, W, 3) frames."""
+        """{member name: score in the combination's units} for a dict of each camera's uint8 (B, H, W, 3)
+        frames."""
         missing = [k for k in self.camera_keys if k not in views]
         if missing:
             raise KeyError(f"no frames of camera(s) {missing} (got {sorted(views)})")
-        return {name: det.score(views[det.camera_key]) / np.float32(self.normalizers[name])
-                for name, det in self.members.items()}
+        raw = {name: det.score(views[det.camera_key]) for name, det in self.members.items()}
+        return {name: s.astype(np.float32) for name, s in
+                member_units(raw, self.combination, self.normalizers, self.calibration_scores).items()}
 
     def reset(self) -> None:
         """Starts a new episode: temporal members forget their history."""
@@ -143,9 +183,12 @@ class MultiCameraDetector:
         directory.mkdir(parents=True, exist_ok=True)
         for key, det in self.members.items():
             det.save_pretrained(directory / member_dirname(key))
+        if self.calibration_scores is not None:
+            save_file({name: np.sort(np.asarray(s, dtype=np.float64)) for name, s in self.calibration_scores.items()},
+                      str(directory / CALIBRATION_SCORES_FILE))
         config = {"format_version": FORMAT_VERSION,
                   "members": {key: member_dirname(key) for key in self.members},
-                  "normalizers": self.normalizers, "threshold": self.threshold,
+                  "combination": self.combination, "normalizers": self.normalizers, "threshold": self.threshold,
                   "threshold_info": self.threshold_info,
                   "debounce": {"n": self.debounce_n, "m": self.debounce_m}, **self.extra}
         (directory / MULTI_CAMERA_FILE).write_text(json.dumps(config, indent=2, default=float))
@@ -163,9 +206,29 @@ class MultiCameraDetector:
             if not (directory / subdir / CONFIG_FILE).is_file():
                 raise FileNotFoundError(f"{path} lists member {name!r} in {directory / subdir}, which holds no detector")
             members[name] = _load_member(directory / subdir, device)
-        known = {"format_version", "members", "normalizers", "threshold", "threshold_info", "debounce"}
+        combination = cfg.get("combination", "max_ratio")  # artifacts written before min_p existed
+        calibration = directory / CALIBRATION_SCORES_FILE
+        if combination == "min_p" and not calibration.is_file():
+            raise FileNotFoundError(f"{path} combines its members by min_p, which needs their calibration scores in "
+                                    f"{calibration}; that file is missing: copy the whole detector directory")
+        known = {"format_version", "members", "combination", "normalizers", "threshold", "threshold_info", "debounce"}
         return cls(members, cfg["normalizers"], cfg["threshold"], cfg["threshold_info"], cfg["debounce"]["n"],
-                   cfg["debounce"]["m"], extra={k: v for k, v in cfg.items() if k not in known})
+                   cfg["debounce"]["m"], extra={k: v for k, v in cfg.items() if k not in known},
+                   combination=combination,
+                   calibration_scores=load_file(str(calibration)) if calibration.is_file() else None)
+
+
+def _checked_calibration_scores(calibration_scores: dict | None, members: dict) -> dict[str, np.ndarray]:
+    """Each member's calibration scores as a finite, non-empty float64 array, or a clear error."""
+    calibration_scores = calibration_scores or {}
+    if set(calibration_scores) != set(members):
+        raise ValueError(f"combination min_p needs every member's calibration scores: got them for "
+                         f"{sorted(calibration_scores)}, members are {sorted(members)}")
+    checked = {name: np.asarray(s, dtype=np.float64).ravel() for name, s in calibration_scores.items()}
+    bad = [name for name, s in checked.items() if s.size == 0 or not np.isfinite(s).all()]
+    if bad:
+        raise ValueError(f"calibration scores of {bad} are empty or hold NaN / inf")
+    return checked
 
 
 def _load_member(directory: Path, device) -> AnomalyDetector:

@@ -86,8 +86,10 @@ def write_report(report: dict, out: Path, config: dict) -> None:
         "",
     ]
     if "members" in report:
-        lines += ["Cameras judged together (anomalous iff any camera's score, divided by its normalizer, reaches "
-                  "the threshold); each camera's own report is in its directory:", ""]
+        unit = ("ranked among its own calibration scores, as -log10 of its conformal p-value"
+                if report.get("combination") == "min_p" else "divided by its normalizer")
+        lines += [f"Members judged together (`{report.get('combination', 'max_ratio')}`: anomalous iff any member's "
+                  f"score, {unit}, reaches the threshold); each member's own report is in its directory:", ""]
         lines += [f"- `{key}`: [{sub}/report.md]({sub}/report.md), normalizer {report['normalizers'][key]:.4g}"
                   for key, sub in report["members"].items()]
         lines += [""]

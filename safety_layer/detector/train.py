@@ -23,9 +23,11 @@ from safety_layer.detector.dino import DinoConfig, train_dino
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
 from safety_layer.detector.motion import MotionDetector, lagged_differences
 from safety_layer.detector.multi import (
+    COMBINATIONS,
     MultiCameraDetector,
     combined_score,
     member_dirname,
+    member_units,
     motion_member_name,
 )
 from safety_layer.detector.preprocess import crop_roi, validate_roi
@@ -127,6 +129,10 @@ class TrainDetectorConfig:
     # Cameras whose frame member scales its score down where its bank is sparse (`MemoryBank`,
     # `sparse_scaling`); the others, and temporal members, keep the plain nearest-neighbour distance.
     sparse_scaling_cameras: list[str] = field(default_factory=list)
+    # How several members' scores are judged together (`MultiCameraDetector`): `max_ratio` divides each
+    # by its own 1 % nominal quantile; `min_p` ranks each among its own calibration scores (a conformal
+    # p-value), which puts the members in the same units over their whole range.
+    combination: str = "max_ratio"
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     dino: DinoConfig = field(default_factory=DinoConfig)
@@ -499,11 +505,14 @@ def _normalizer(metrics: dict, fallback: float) -> float:
     return float(conformal["value"]) if conformal is not None else float(fallback)
 
 
-def _combine_scores(reports: dict[str, dict], key: str, normalizers: dict[str, float]) -> dict:
+def _combine_scores(reports: dict[str, dict], key: str, combination: str, normalizers: dict[str, float]) -> dict:
+    """Every split's combined scores from the members' scores under `key`; `min_p` ranks each member's
+    among its own calibration scores under the same key."""
     splits = reports[next(iter(reports))][key]
-    return {split: None if splits[split] is None else
-            combined_score({cam: r[key][split] / normalizers[cam] for cam, r in reports.items()}).astype(np.float32)
-            for split in splits}
+    calibration = {cam: r[key]["calibration"] for cam, r in reports.items()}
+    return {split: None if splits[split] is None else combined_score(member_units(
+                {cam: r[key][split] for cam, r in reports.items()}, combination, normalizers, calibration)
+            ).astype(np.float32) for split in splits}
 
 
 def _check_aligned(reports: dict[str, dict]) -> None:
@@ -528,6 +537,11 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
     Returns the combined detector, its report (same layout as a single camera's) and each camera's report.
     """
     keys = list(dict.fromkeys(cfg.camera_keys or []))
+    if cfg.combination not in COMBINATIONS:
+        raise ValueError(f"--combination={cfg.combination}: choose one of {sorted(COMBINATIONS)}")
+    if cfg.combination == "min_p" and cfg.threshold.calibration_fraction <= 0:
+        raise ValueError("--combination=min_p ranks each member's scores among its held-out nominal calibration "
+                         "scores: keep --threshold.calibration_fraction above 0")
     if len(keys) < 2:
         raise ValueError(f"camera_keys needs >= 2 distinct cameras for a multi-camera detector, got {keys}")
     motion_key = cfg.motion.camera_key
@@ -548,20 +562,23 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
     names = list(members)
     normalizers = {k: _normalizer(reports[k]["metrics"], members[k].threshold) for k in names}
     n, m = cfg.threshold.debounce_n, cfg.threshold.debounce_m
-    det = MultiCameraDetector(members, normalizers, debounce_n=n, debounce_m=m)
-    scores = _combine_scores(reports, "scores", normalizers)
+    calibration_scores = None if sets["calibration"] is None else {
+        k: reports[k]["scores"]["calibration"] for k in names}
+    det = MultiCameraDetector(members, normalizers, debounce_n=n, debounce_m=m, combination=cfg.combination,
+                              calibration_scores=calibration_scores)
+    scores = _combine_scores(reports, "scores", cfg.combination, normalizers)
     evaluation = evaluate_scores(det, scores, cfg.threshold, sets["calibration"], sets["val_fit"], sets["val_test"])
     report = {"splits": first["splits"], "test_source": first["test_source"], "val_test": sets["val_test"],
               "camera_key": " + ".join(names), "frame_hw": first["frame_hw"], "members": {
                   k: member_dirname(k) for k in names}, "normalizers": normalizers,
-              "score_unit": "combined score (max over members of score / member normalizer)",
+              "combination": cfg.combination, "score_unit": f"combined score ({COMBINATIONS[cfg.combination]})",
               "metrics": evaluation["metrics"], "scores": scores}
     if all("without_finetuning" in r for r in reports.values()):
         baseline_norm = {k: _normalizer(r["without_finetuning"], r["without_finetuning"]["threshold"]["value"])
                          for k, r in reports.items()}
         baseline = SimpleNamespace(threshold=math.nan, threshold_info={})
         report["without_finetuning"] = evaluate_scores(
-            baseline, _combine_scores(reports, "without_finetuning_scores", baseline_norm), cfg.threshold,
+            baseline, _combine_scores(reports, "without_finetuning_scores", cfg.combination, baseline_norm), cfg.threshold,
             sets["calibration"], sets["val_fit"], sets["val_test"])["metrics"]
     views = {k: reports[k]["val_test"].frames[:1] if reports[k]["val_test"] is not None else
              reports[k]["frame_sets"]["calibration"].frames[:1] for k in keys}

@@ -11,6 +11,7 @@ from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.cli.train_detector import run
 from safety_layer.detector.data import load_frames, lossy_video_note
 from safety_layer.detector.motion import MotionDetector
+from safety_layer.detector.threshold import conformal_threshold
 from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
 
 CAM = "observation.images.wrist"
@@ -218,3 +219,37 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         train_multi_camera(replace(cfg, sparse_scaling_cameras=["observation.images.front"]))
     with pytest.raises(KeyError, match="release.camera_key names 'observation.images.front'"):
         train_multi_camera(replace(cfg, release=replace(cfg.release, camera_key="observation.images.front")))
+
+
+def test_a_min_p_combination_ranks_each_member_among_its_calibration_scores(synth_video_datasets, tmp_path):
+    nominal, val = synth_video_datasets
+    scene = "observation.images.scene"
+    args = [f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
+            f"--camera_keys=[{CAM},{scene}]", "--backbone.image_size=32", "--dino.enabled=false",
+            "--threshold.method=conformal", "--threshold.false_alarm_rate=0.25", "--progress=false",
+            "--combination=min_p"]
+    out = run(draccus.parse(TrainDetectorConfig, args=args))
+    det, report = load_detector(out), json.loads((out / "report.json").read_text())
+    assert det.combination == "min_p" and report["combination"] == "min_p" and "`min_p`" in (out / "report.md").read_text()
+    # The stored calibration scores are each member's own scores of the held-out calibration frames.
+    calibration = {k: load_frames("local/nominal", nominal, k, episodes=report["splits"]["calibration_episodes"],
+                                  progress=False).frames for k in det.camera_keys}
+    raw = {k: member.score(calibration[k]) for k, member in det.members.items()}
+    for key in det.members:
+        np.testing.assert_allclose(det.calibration_scores[key], np.sort(raw[key]), rtol=1e-6)
+
+    def min_p_by_hand(scores: dict) -> np.ndarray:
+        """-log10 of each frame's smallest p-value among the members: (1 + #calibration >= s) / (n + 1)."""
+        p = [(1 + (det.calibration_scores[k][None, :] >= scores[k][:, None]).sum(1)) / (len(det.calibration_scores[k]) + 1)
+             for k in det.members]
+        return -np.log10(np.min(p, axis=0))
+
+    views = {k: load_frames("local/val", val, k, progress=False).frames[:8] for k in det.camera_keys}
+    np.testing.assert_allclose(det.score(views), min_p_by_hand({k: m.score(views[k]) for k, m in det.members.items()}),
+                               rtol=1e-5)
+    # The threshold is the combined calibration scores' conformal quantile at the stated rate.
+    assert det.threshold == pytest.approx(conformal_threshold(min_p_by_hand(raw), 0.25).value, rel=1e-6)
+    with pytest.raises(ValueError, match="choose one of"):
+        run(draccus.parse(TrainDetectorConfig, args=[*args[:-1], "--combination=mean"]))
+    with pytest.raises(ValueError, match="keep --threshold.calibration_fraction above 0"):
+        run(draccus.parse(TrainDetectorConfig, args=[*args, "--threshold.calibration_fraction=0"]))

@@ -1,4 +1,5 @@
-"""MultiCameraDetector: per-camera units, any camera's anomaly counts, save/load, clear errors."""
+"""MultiCameraDetector: per-member units (ratios or conformal p-values), any member's anomaly counts, save/load,
+clear errors."""
 
 import json
 
@@ -7,6 +8,8 @@ import pytest
 from detector_kit import make_detector
 
 from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
+from safety_layer.detector.multi import combined_score, conformal_p_values, member_units
+from safety_layer.detector.threshold import conformal_threshold
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
 
@@ -70,3 +73,56 @@ def test_bad_combinations_fail_clearly(multi, synth_frames):
         MultiCameraDetector(multi.members, {WRIST: 1.0, SCENE: 0.0})
     with pytest.raises(ValueError, match=">= 2 members"):
         MultiCameraDetector({WRIST: wrist}, {WRIST: 1.0})
+
+
+def test_conformal_p_values_rank_a_score_among_the_calibration_scores():
+    calibration = np.array([4.0, 1.0, 3.0, 2.0])
+    # (1 + #calibration >= s) / (n + 1): below all, tied with one, above all.
+    np.testing.assert_allclose(conformal_p_values([0.5, 2.0, 9.0], calibration), [1.0, 0.8, 0.2])
+
+
+def test_min_p_puts_members_with_different_tails_in_the_same_units():
+    rng = np.random.default_rng(0)
+    # One member's nominal scores are light-tailed, the other's heavy-tailed and on another scale: a ratio
+    # to each one's 1 % quantile agrees only at that quantile, a rank agrees everywhere.
+    light, heavy = rng.normal(1.0, 0.1, 4000), 5.0 * rng.standard_exponential(4000)
+    calibration = {WRIST: light[:2000], SCENE: heavy[:2000]}
+    fresh = {WRIST: light[2000:], SCENE: heavy[2000:]}
+    units = member_units(fresh, "min_p", {WRIST: 1.0, SCENE: 1.0}, calibration)
+    # Each member alone alarms on about the same share of fresh nominal frames at any level.
+    for level in (1.0, 2.0):
+        rates = [np.mean(units[name] >= level) for name in (WRIST, SCENE)]
+        assert rates == pytest.approx([10.0 ** -level] * 2, abs=0.4 * 10.0 ** -level)
+    combined_calibration = combined_score(member_units(calibration, "min_p", {WRIST: 1.0, SCENE: 1.0}, calibration))
+    threshold = conformal_threshold(combined_calibration, 0.02).value
+    assert np.mean(combined_score(units) >= threshold) == pytest.approx(0.02, abs=0.008)
+
+
+def test_a_min_p_detector_scores_by_rank_and_round_trips(multi, synth_frames, tmp_path):
+    _, nominal, occluded = synth_frames
+    calibration = {name: det.score(nominal) for name, det in multi.members.items()}
+    det = MultiCameraDetector(multi.members, multi.normalizers, threshold=1.0, combination="min_p",
+                              calibration_scores=calibration)
+    views = {WRIST: occluded, SCENE: nominal}
+    n = len(nominal)
+    # Every occluded wrist frame scores above all calibration frames: the smallest p-value, 1 / (n + 1).
+    np.testing.assert_allclose(det.score_views(views)[WRIST], np.log10(n + 1), rtol=1e-6)
+    np.testing.assert_allclose(det.score(views), np.log10(n + 1), rtol=1e-6)
+    # A calibration frame ranks at least with itself: p >= 2 / (n + 1), below the threshold of 1 / 10.
+    assert det.is_anomalous(views).all() and not det.is_anomalous({WRIST: nominal[:1], SCENE: nominal[:1]}).any()
+    det.save_pretrained(tmp_path / "det")
+    loaded = load_detector(tmp_path / "det")
+    assert loaded.combination == "min_p"
+    both = {WRIST: np.concatenate([nominal, occluded]), SCENE: np.concatenate([occluded, nominal])}
+    np.testing.assert_array_equal(loaded.score(both), det.score(both))
+    (tmp_path / "det" / "calibration_scores.safetensors").unlink()
+    with pytest.raises(FileNotFoundError, match="needs their calibration scores"):
+        load_detector(tmp_path / "det")
+    with pytest.raises(ValueError, match="needs every member's calibration scores"):
+        MultiCameraDetector(multi.members, multi.normalizers, combination="min_p",
+                            calibration_scores={WRIST: calibration[WRIST]})
+    with pytest.raises(ValueError, match="empty or hold NaN"):
+        MultiCameraDetector(multi.members, multi.normalizers, combination="min_p",
+                            calibration_scores={WRIST: calibration[WRIST], SCENE: np.array([np.nan])})
+    with pytest.raises(ValueError, match="unknown combination 'mean'"):
+        MultiCameraDetector(multi.members, multi.normalizers, combination="mean")
