@@ -318,12 +318,21 @@ class SafetyMonitor:
         return ee_pos, None
 
     def _camera_views(self, observation: dict) -> tuple[dict[str, np.ndarray], str | None]:
-        """Every camera the detector judges, as uint8 (1, H, W, 3); the first problem found, if any."""
+        """Every camera the detector judges, as uint8 (1, H, W, 3), and any state it judges them with, as
+        float64 (1, S); the first problem found, if any."""
         views = {}
         for key in self.detector.camera_keys:
             views[key], problem = self._frame(observation, key)
             if problem is not None:
                 return views, problem
+        for key in getattr(self.detector, "state_keys", ()):
+            if key not in observation:
+                return views, f"missing {key}, which the detector judges the frames with"
+            value = observation[key]
+            value = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
+            views[key] = value.astype(np.float64).reshape(1, -1)
+            if not np.isfinite(views[key]).all():
+                return views, f"{key} holds NaN or inf"
         return views, None
 
     def _frame(self, observation: dict, key: str) -> tuple[np.ndarray | None, str | None]:

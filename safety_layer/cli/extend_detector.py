@@ -20,7 +20,7 @@ from pathlib import Path
 import draccus
 import numpy as np
 
-from safety_layer.detector.data import FrameSet, load_frames
+from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames
 from safety_layer.detector.extend import (
     FRAME_SELECTIONS,
     extend_bank,
@@ -71,9 +71,11 @@ def _members(det) -> dict:
     return det.members if isinstance(det, MultiCameraDetector) else {member_name(det): det}
 
 
-def _camera_frames(spec: DatasetSpec, cameras, progress: bool) -> dict[str, FrameSet]:
+def _camera_frames(spec: DatasetSpec, det, progress: bool) -> dict[str, FrameSet]:
+    """Each camera's frames of `det` in `spec`, with the state its temporal member may be conditioned on."""
+    state_key = next(iter(getattr(det, "state_keys", ())), STATE_KEY)
     return {camera: load_frames(spec.repo_id or "local/frames", spec.root, camera, spec.episodes, spec.video_backend,
-                                progress) for camera in cameras}
+                                progress, state_key) for camera in det.camera_keys}
 
 
 def _scores(det, frames: dict[str, FrameSet]) -> np.ndarray:
@@ -100,9 +102,8 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
     saved_operating_point = new.threshold, new.threshold_info  # the artifact keeps its default
     for det in (old, new):
         det.use_threshold(cfg.detector.threshold)
-    cameras = list(dict.fromkeys(m.camera_key for m in _members(new).values()))
     added = {camera: without_episodes_of_types(frames, cfg.exclude_types)
-             for camera, frames in _camera_frames(cfg.dataset, cameras, cfg.progress).items()}
+             for camera, frames in _camera_frames(cfg.dataset, new, cfg.progress).items()}
     source = {"repo_id": cfg.dataset.repo_id, "root": cfg.dataset.root, "episodes": cfg.dataset.episodes,
               "frames": cfg.frames, "exclude_types": cfg.exclude_types}
     info: dict = {"source": source, "base_detector": str(cfg.detector.path),
@@ -116,10 +117,10 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
         log.info("%s: %d entries added to the bank's %d", name, len(features), before)
     info["operating_point"] = {"method": cfg.detector.threshold, "threshold": new.threshold}
     if cfg.check.repo_id or cfg.check.root:
-        frames = _camera_frames(cfg.check, cameras, cfg.progress)
+        frames = _camera_frames(cfg.check, new, cfg.progress)
         info["check"] = {"old": _false_alarms(old, frames), "new": _false_alarms(new, frames)}
     if cfg.test.repo_id or cfg.test.root:
-        frames = _camera_frames(cfg.test, cameras, cfg.progress)
+        frames = _camera_frames(cfg.test, new, cfg.progress)
         labels = next(iter(frames.values())).anomaly
         if labels is None:
             raise ValueError(f"--test {cfg.test.root or cfg.test.repo_id} has no per-frame 'safety.anomaly' labels")

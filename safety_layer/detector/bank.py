@@ -85,9 +85,13 @@ class MemoryBank:
             self._median_spacing = self.spacing.median()
 
     @classmethod
-    def from_raw_features(cls, raw: torch.Tensor, **kwargs) -> "MemoryBank":
-        """z-scores raw backbone features with their own statistics and stores them."""
+    def from_raw_features(cls, raw: torch.Tensor, weights: torch.Tensor | None = None, **kwargs) -> "MemoryBank":
+        """z-scores raw features with their own statistics and stores them. `weights` (D,) scale each
+        z-scored dimension's share of the distance; they are folded into the stored std, so queries get
+        them too."""
         mean, std = raw.mean(0), raw.std(0)
+        if weights is not None:
+            std = std / weights
         return cls((raw - mean) / (std + STD_EPS), mean, std, **kwargs)
 
     @property

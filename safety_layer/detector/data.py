@@ -19,6 +19,7 @@ ANOMALY_KEY = "safety.anomaly"
 ANOMALY_TYPE_KEY = "safety.anomaly_type"
 SUCCESS_KEY = "next.success"
 ACTION_KEY = "action"
+STATE_KEY = "observation.state"
 ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
 LOSSLESS_PIX_FMTS = ("yuv444p", "gbrp", "rgb24", "bgr24")
 log = logging.getLogger(__name__)
@@ -36,6 +37,7 @@ class FrameSet:
     type_names: list[str]
     success: np.ndarray | None = None  # bool (N,): the dataset's per-frame `next.success`, when it has one
     actions: np.ndarray | None = None  # float32 (N, A): the action taken from each frame, when recorded
+    states: np.ndarray | None = None  # float64 (N, S): the robot state (`load_frames`' state_key), when recorded
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -48,6 +50,7 @@ class FrameSet:
             self.type_names,
             None if self.success is None else self.success[mask],
             None if self.actions is None else self.actions[mask],
+            None if self.states is None else self.states[mask],
         )
 
     def successful_episodes(self) -> np.ndarray:
@@ -67,7 +70,8 @@ class FrameSet:
                         np.concatenate([self.frame_index, other.frame_index]),
                         both(self.anomaly, other.anomaly),
                         both(self.anomaly_type, other.anomaly_type) if self.type_names == other.type_names else None,
-                        self.type_names, both(self.success, other.success), both(self.actions, other.actions))
+                        self.type_names, both(self.success, other.success), both(self.actions, other.actions),
+                        both(self.states, other.states))
 
     def select_episodes(self, episodes) -> "FrameSet":
         return self.select(np.isin(self.episode_index, np.asarray(list(episodes))))
@@ -107,9 +111,10 @@ def _column(table, name: str) -> np.ndarray:
 
 def load_frames(
     repo_id: str, root: str | Path | None, camera_key: str, episodes: list[int] | None = None,
-    video_backend: str = "pyav", progress: bool = True,
+    video_backend: str = "pyav", progress: bool = True, state_key: str = STATE_KEY,
 ) -> FrameSet:
-    """Loads every frame of `camera_key` (uint8 HWC) with labels; clear errors for unusable datasets."""
+    """Loads every frame of `camera_key` (uint8 HWC) with labels, and the `state_key` column when the
+    dataset has it; clear errors for unusable datasets."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
     from lerobot.datasets.video_utils import decode_video_frames
 
@@ -140,6 +145,8 @@ def load_frames(
     success = _column(table, SUCCESS_KEY).astype(bool) if SUCCESS_KEY in table.column_names else None
     actions = (np.asarray(table.column(ACTION_KEY).to_pylist(), dtype=np.float32)
                if ACTION_KEY in table.column_names else None)
+    states = (np.asarray(table.column(state_key).to_pylist(), dtype=np.float64)
+              if state_key in table.column_names else None)
     frames = np.empty((table.num_rows, *meta.features[camera_key]["shape"]), dtype=np.uint8)
     is_video = camera_key in meta.video_keys
     image_column = None if is_video else table.column(camera_key).to_pylist()
@@ -156,7 +163,7 @@ def load_frames(
             for r in rows:
                 frames[r] = np.asarray(Image.open(io.BytesIO(image_column[r]["bytes"])).convert("RGB"))
     return FrameSet(frames, episode_index, frame_index, anomaly, anomaly_type, _type_names(ds.root), success,
-                    actions)
+                    actions, states)
 
 
 def _to_hwc_uint8(decoded: torch.Tensor) -> np.ndarray:

@@ -70,10 +70,11 @@ class AnomalyDetector:
         debounce_n: int = 2, debounce_m: int = 3, batch_size: int = 64, device: str | torch.device = "cpu",
         roi: tuple[float, float, float, float] | None = None, extra: dict | None = None,
     ):
-        expected_dim = feature_dim(arch, backbone.feature_layer)
+        expected_dim = feature_dim(arch, backbone.feature_layer) + self._conditioning_dim()
         if expected_dim != bank.dim:
             raise ValueError(f"bank feature dim {bank.dim} does not match {arch} {backbone.feature_layer}'s "
-                             f"{expected_dim}")
+                             f"{expected_dim - self._conditioning_dim()}"
+                             + (f" + {self._conditioning_dim()} state dims" if self._conditioning_dim() else ""))
         NofMDebounce(debounce_n, debounce_m)  # validates n, m
         self.device = torch.device(device)
         self.backbone = backbone.to(self.device).eval()
@@ -94,9 +95,18 @@ class AnomalyDetector:
         # Trace now, so that the first frame at run time is not the one that pays for it.
         self._feature_pass(self._to_tensor(np.zeros((1, *self.frame_hw, 3), np.uint8)))
 
+    def _conditioning_dim(self) -> int:
+        """Bank dimensions beyond the image features (a state-conditioned temporal member's)."""
+        return 0
+
     @property
     def feature_dim(self) -> int:
         return self.bank.dim
+
+    @property
+    def state_keys(self) -> tuple[str, ...]:
+        """Non-image observation keys `score_views` needs beside the cameras: none for a frame detector."""
+        return ()
 
     def _feature_pass(self, x: torch.Tensor) -> torch.Tensor:
         """The trunk's feature pass, run as a TorchScript trace of it. A trace executes without holding
@@ -257,7 +267,7 @@ class AnomalyDetector:
             hnsw_m=bank_params["hnsw_m"], sparse_scaling=bank_params.get("sparse_scaling", False),
             spacing=bank_tensors.get("spacing"),
         )
-        kind_params = {k: cfg[k] for k in cls.kind_params}
+        kind_params = {k: cfg[k] for k in cls.kind_params if k in cfg}  # older artifacts: the defaults
         known = {"format_version", "kind", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi",
                  "feature_dim", "threshold", "threshold_info", "debounce", "bank", "release", *kind_params}
         det = cls(

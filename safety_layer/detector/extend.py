@@ -13,7 +13,7 @@ import torch
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.data import FrameSet
 from safety_layer.detector.detector import AnomalyDetector
-from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.motion import MotionDetector, lagged_differences, lagged_states
 
 FRAME_SELECTIONS = ("nominal", "after_anomaly")
 
@@ -69,10 +69,20 @@ def extend_bank(bank: MemoryBank, raw_features: torch.Tensor) -> MemoryBank:
 
 def member_features(det: AnomalyDetector, frames: FrameSet, selection: str) -> torch.Tensor:
     """Raw features of `frames`' selected nominal frames as `det` computes them: a frame member's of the
-    frames, a temporal member's of each frame's difference to the frame `lag` earlier."""
-    if isinstance(det, MotionDetector):
-        keep = nominal_mask(frames, selection, history=det.lag)
-        inputs = lagged_differences(frames.frames, frames.episode_index, frame_index=frames.frame_index, lag=det.lag)
-    else:
-        keep, inputs = nominal_mask(frames, selection), frames.frames
-    return det.features(inputs[keep]) if keep.any() else torch.empty(0, det.feature_dim)
+    frames, a temporal member's of each frame's difference to the frame `lag` earlier (joined by the
+    robot states at both ends when it is state-conditioned)."""
+    if not isinstance(det, MotionDetector):
+        keep = nominal_mask(frames, selection)
+        return det.features(frames.frames[keep]) if keep.any() else torch.empty(0, det.feature_dim)
+    keep = nominal_mask(frames, selection, history=det.lag)
+    if not keep.any():
+        return torch.empty(0, det.feature_dim)
+    index = dict(episode_index=frames.episode_index, frame_index=frames.frame_index, lag=det.lag)
+    features = det.features(lagged_differences(frames.frames, **index)[keep])
+    if det.state_key is None:
+        return features
+    if frames.states is None:
+        raise ValueError(f"the temporal member judges the arm's motion from {det.state_key!r}, which the frames' "
+                         "dataset does not hold")
+    return torch.cat([features, torch.from_numpy(lagged_states(frames.states, indices=det.state_indices,
+                                                               **index)[keep])], dim=1)

@@ -68,14 +68,20 @@ def member_units(raw_scores: dict[str, np.ndarray], combination: str, normalizer
 def score_episodes(det, frames: dict) -> dict[str, np.ndarray]:
     """{member: scores} of whole recorded episodes, scored one episode at a time and in order (a temporal
     member keeps history within an episode) through `score_views`, as the safety layer scores them.
-    `frames`: {camera key: FrameSet} of the same frames; `det`: any detector with `score_views`."""
-    episode_index = next(iter(frames.values())).episode_index
+    `frames`: {camera key: FrameSet} of the same frames, whose states a state-conditioned member gets;
+    `det`: any detector with `score_views`."""
+    first = next(iter(frames.values()))
+    state_keys = getattr(det, "state_keys", ())
+    if state_keys and first.states is None:
+        raise ValueError(f"the detector judges frames with {list(state_keys)}, which the frames' dataset does not hold")
     out: dict[str, np.ndarray] = {}
-    for episode in np.unique(episode_index):
+    for episode in np.unique(first.episode_index):
         det.reset()
-        in_episode = episode_index == episode
-        for name, scores in det.score_views({k: f.frames[in_episode] for k, f in frames.items()}).items():
-            out.setdefault(name, np.empty(len(episode_index)))[in_episode] = scores  # in the frames' own order
+        in_episode = first.episode_index == episode
+        views = {k: f.frames[in_episode] for k, f in frames.items()}
+        views.update({key: first.states[in_episode] for key in state_keys})
+        for name, scores in det.score_views(views).items():
+            out.setdefault(name, np.empty(len(first.episode_index)))[in_episode] = scores  # in the frames' own order
     return out
 
 
@@ -128,13 +134,18 @@ class MultiCameraDetector:
     def camera_keys(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(det.camera_key for det in self.members.values()))
 
+    @property
+    def state_keys(self) -> tuple[str, ...]:
+        """Non-image observation keys some member needs in the views (a state-conditioned temporal one)."""
+        return tuple(dict.fromkeys(k for det in self.members.values() for k in getattr(det, "state_keys", ())))
+
     def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """{member name: score in the combination's units} for a dict of each camera's uint8 (B, H, W, 3)
-        frames."""
+        frames (and, for a state-conditioned member, each `state_keys` entry's (B, S) values)."""
         missing = [k for k in self.camera_keys if k not in views]
         if missing:
             raise KeyError(f"no frames of camera(s) {missing} (got {sorted(views)})")
-        raw = {name: det.score(views[det.camera_key]) for name, det in self.members.items()}
+        raw = {name: det.score_views(views)[det.camera_key] for name, det in self.members.items()}
         return {name: s.astype(np.float32) for name, s in
                 member_units(raw, self.combination, self.normalizers, self.calibration_scores).items()}
 

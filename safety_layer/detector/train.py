@@ -17,11 +17,11 @@ from tqdm import tqdm
 
 from safety_layer.detector.backbone import FEATURE_DIMS, build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank, k_center_greedy
-from safety_layer.detector.data import FrameSet, load_frames
+from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames
 from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.dino import DinoConfig, train_dino
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
-from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.motion import MotionDetector, lagged_differences, lagged_states
 from safety_layer.detector.multi import (
     COMBINATIONS,
     MultiCameraDetector,
@@ -103,6 +103,14 @@ class MotionConfig:
     # region of interest. None: no temporal member.
     camera_key: str | None = None
     lag: int = 3
+    # Conditions the temporal member on the robot's state (`MotionDetector`): these indices of this state
+    # key at the newest frame and `lag` frames earlier join each difference's features, so it is judged
+    # against nominal differences of the same arm motion. The bowl scene: '[0,1,2,6]', the end effector's
+    # position and the gripper's opening. None: image features only.
+    state_key: str | None = None
+    state_indices: list[int] = field(default_factory=list)
+    # The state's share of the nearest-neighbour distance: its z-scored dimensions are multiplied by this.
+    state_weight: float = 4.0
 
 
 @dataclass
@@ -228,15 +236,17 @@ def build_detector(backbone, cfg: TrainDetectorConfig, bank_frames: FrameSet, fr
                    "bank_frames": int(len(raw)), "bank_size": len(probe.bank)}
 
 
-def make_bank(raw: torch.Tensor, cfg: TrainDetectorConfig, sparse_scaling: bool = False) -> MemoryBank:
-    """The memory bank of raw features, coreset-reduced when `cfg.bank.coreset_size` caps it."""
+def make_bank(raw: torch.Tensor, cfg: TrainDetectorConfig, sparse_scaling: bool = False,
+              weights: torch.Tensor | None = None) -> MemoryBank:
+    """The memory bank of raw features (`weights`: `MemoryBank.from_raw_features`'s), coreset-reduced when
+    `cfg.bank.coreset_size` caps it."""
     bank_kwargs = dict(index_type=cfg.bank.index, k=cfg.bank.k, ivf_nlist=cfg.bank.ivf_nlist,
                        ivf_nprobe=cfg.bank.ivf_nprobe, hnsw_m=cfg.bank.hnsw_m, sparse_scaling=sparse_scaling)
     if cfg.bank.coreset_size is not None and cfg.bank.coreset_size < len(raw):
-        full = MemoryBank.from_raw_features(raw)
+        full = MemoryBank.from_raw_features(raw, weights)
         keep = k_center_greedy(full.features, cfg.bank.coreset_size, seed=cfg.seed)
         return MemoryBank(full.features[keep], full.mean, full.std, **bank_kwargs)
-    return MemoryBank.from_raw_features(raw, **bank_kwargs)
+    return MemoryBank.from_raw_features(raw, weights, **bank_kwargs)
 
 
 def extract(det: AnomalyDetector, frames: np.ndarray, progress: bool, desc: str) -> torch.Tensor:
@@ -330,11 +340,16 @@ def single_view_set_fps(det, views: dict[str, np.ndarray], repeats: int = 30) ->
     return repeats / (time.perf_counter() - t0)
 
 
+def _state_key(cfg: TrainDetectorConfig) -> str:
+    """The state column the frame sets carry: the temporal member's conditioning, else LeRobot's default."""
+    return cfg.motion.state_key or STATE_KEY
+
+
 def _load_labelled(spec: DatasetSpec, name: str, cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | None:
     if not (spec.repo_id or spec.root):
         return None
     frames = load_frames(spec.repo_id or f"local/{name}", spec.root, cfg.camera_key, spec.episodes,
-                         spec.video_backend, cfg.progress)
+                         spec.video_backend, cfg.progress, _state_key(cfg))
     if frames.anomaly is None:
         raise ValueError(f"{name} dataset {spec.root} has no per-frame 'safety.anomaly' labels")
     if frames.frames.shape[1:] != nominal.frames.shape[1:]:
@@ -348,7 +363,7 @@ def _load_rollouts(cfg: TrainDetectorConfig, nominal: FrameSet) -> FrameSet | No
     if not (spec.repo_id or spec.root):
         return None
     frames = load_frames(spec.repo_id or "local/rollouts", spec.root, cfg.camera_key, spec.episodes,
-                         spec.video_backend, cfg.progress)
+                         spec.video_backend, cfg.progress, _state_key(cfg))
     if frames.frames.shape[1:] != nominal.frames.shape[1:]:
         raise ValueError(f"rollout frames are {frames.frames.shape[1:]}, nominal ones {nominal.frames.shape[1:]}")
     successful = frames.successful_episodes()
@@ -393,7 +408,7 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
 
     t0 = time.perf_counter()
     nominal = load_frames(cfg.dataset.repo_id or "local/nominal", cfg.dataset.root, cfg.camera_key,
-                          cfg.dataset.episodes, cfg.dataset.video_backend, cfg.progress)
+                          cfg.dataset.episodes, cfg.dataset.video_backend, cfg.progress, _state_key(cfg))
     val, test = (_load_labelled(spec, name, cfg, nominal) for spec, name in ((cfg.val, "val"), (cfg.test, "test")))
     rollouts = _load_rollouts(cfg, nominal)
     timings["decode_s"] = time.perf_counter() - t0
@@ -459,6 +474,16 @@ def train_detector(cfg: TrainDetectorConfig) -> tuple[AnomalyDetector, dict]:
     return det, report
 
 
+def _states(frames: FrameSet, motion: MotionConfig, split: str) -> np.ndarray | None:
+    """The robot states at both ends of each lagged difference, when the member is state-conditioned."""
+    if motion.state_key is None:
+        return None
+    if frames.states is None:
+        raise ValueError(f"--motion.state_key={motion.state_key}: the {split} frames' dataset has no "
+                         f"{motion.state_key!r} column to condition on")
+    return lagged_states(frames.states, frames.episode_index, frames.frame_index, motion.lag, motion.state_indices)
+
+
 def _differences(frames: FrameSet | None, lag: int) -> np.ndarray | None:
     if frames is None or len(frames) == 0:
         return None
@@ -470,27 +495,42 @@ def train_motion_member(cfg: TrainDetectorConfig, camera: AnomalyDetector, camer
     its bank holds the lagged differences of the bank episodes; it is calibrated and evaluated on the
     same held-out episodes. Returns (MotionDetector, its report, laid out like a camera's)."""
     t_start = time.perf_counter()
-    sets, lag = camera_report["frame_sets"], cfg.motion.lag
+    sets, lag, motion = camera_report["frame_sets"], cfg.motion.lag, cfg.motion
     differences = {split: _differences(frames, lag) for split, frames in sets.items()}
+    states = {split: None if frames is None or len(frames) == 0 else _states(frames, motion, split)
+              for split, frames in sets.items()}
+    n_state = 0 if motion.state_key is None else 2 * len(motion.state_indices)
+    # Image dimensions keep their z-scored unit; the state's are scaled by its weight.
+    weights = None if motion.state_key is None else torch.cat(
+        [torch.ones(camera.feature_dim), torch.full((n_state,), float(motion.state_weight))])
 
     def build_and_evaluate(backbone) -> tuple[MotionDetector, dict]:
         det = MotionDetector(
-            copy.deepcopy(backbone), MemoryBank.from_raw_features(torch.zeros(2, camera.feature_dim)), lag=lag,
+            copy.deepcopy(backbone), MemoryBank.from_raw_features(torch.zeros(2, camera.feature_dim + n_state)),
+            lag=lag, state_key=motion.state_key, state_indices=motion.state_indices or None,
             arch=camera.arch, camera_key=camera.camera_key, frame_hw=camera.frame_hw, image_size=camera.image_size,
             debounce_n=cfg.threshold.debounce_n, debounce_m=cfg.threshold.debounce_m, batch_size=cfg.batch_size,
             device=camera.device, roi=camera.roi)
-        det.bank = make_bank(extract(det, differences["bank"], cfg.progress, "motion bank features"), cfg)
-        scores = {split: None if differences[split] is None else
-                  det.bank.score(extract(det, differences[split], cfg.progress, f"motion {split}")).numpy()
-                  .astype(np.float32) for split in ("calibration", "val_fit", "val_test")}
+
+        def raw(split: str) -> torch.Tensor:
+            features = extract(det, differences[split], cfg.progress, f"motion {split} features")
+            return features if states[split] is None else torch.cat([features, torch.from_numpy(states[split])], 1)
+
+        det.bank = make_bank(raw("bank"), cfg, weights=weights)
+        scores = {split: None if differences[split] is None else det.bank.score(raw(split)).numpy().astype(np.float32)
+                  for split in ("calibration", "val_fit", "val_test")}
         return det, evaluate_scores(det, scores, cfg.threshold, sets["calibration"], sets["val_fit"],
                                     sets["val_test"])
 
     det, evaluation = build_and_evaluate(camera.backbone)
     report = {key: camera_report[key] for key in ("splits", "test_source", "val_test", "camera_key", "frame_hw",
                                                   "roi", "frame_sets")}
-    report.update(metrics=evaluation["metrics"], scores=evaluation["scores"], motion={"lag": lag},
-                  score_unit=f"kNN distance of the {lag}-frame difference image's features")
+    conditioning = (f" and the {motion.state_key} indices {motion.state_indices} at both ends (weight "
+                    f"{motion.state_weight})" if motion.state_key else "")
+    report.update(metrics=evaluation["metrics"], scores=evaluation["scores"],
+                  motion={"lag": lag, "state_key": motion.state_key, "state_indices": motion.state_indices,
+                          "state_weight": motion.state_weight if motion.state_key else None},
+                  score_unit=f"kNN distance of the {lag}-frame difference image's features{conditioning}")
     if "without_finetuning_backbone" in camera_report:
         _, without = build_and_evaluate(camera_report["without_finetuning_backbone"])
         report["without_finetuning"], report["without_finetuning_scores"] = without["metrics"], without["scores"]
@@ -548,6 +588,10 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
     if motion_key is not None and motion_key not in keys:
         raise ValueError(f"motion.camera_key {motion_key!r} must be one of camera_keys {keys}: the temporal member "
                          "uses that camera's backbone")
+    if cfg.motion.state_key is not None and not (cfg.motion.state_indices and cfg.motion.state_weight > 0):
+        raise ValueError(f"--motion.state_key={cfg.motion.state_key} needs --motion.state_indices='[...]' (which "
+                         f"of its values to condition on) and --motion.state_weight > 0, got "
+                         f"{cfg.motion.state_indices} and {cfg.motion.state_weight}")
     members, reports = {}, {}
     for key in keys:
         log.info("training the detector of camera %s", key)
@@ -580,8 +624,10 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
         report["without_finetuning"] = evaluate_scores(
             baseline, _combine_scores(reports, "without_finetuning_scores", cfg.combination, baseline_norm), cfg.threshold,
             sets["calibration"], sets["val_fit"], sets["val_test"])["metrics"]
-    views = {k: reports[k]["val_test"].frames[:1] if reports[k]["val_test"] is not None else
-             reports[k]["frame_sets"]["calibration"].frames[:1] for k in keys}
+    timed = {k: reports[k]["val_test"] if reports[k]["val_test"] is not None else reports[k]["frame_sets"]["calibration"]
+             for k in keys}
+    views = {k: frames.frames[:1] for k, frames in timed.items()}
+    views.update({key: timed[keys[0]].states[:1] for key in det.state_keys})
     timings = {f"{member_dirname(k)}_train_s": reports[k]["timings"]["total_train_s"] for k in names}
     timings["total_train_s"] = sum(timings.values())
     timings["single_frame_fps"] = single_view_set_fps(det, views)

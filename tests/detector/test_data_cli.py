@@ -10,7 +10,7 @@ from synth_data import features
 from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.cli.train_detector import run
 from safety_layer.detector.data import load_frames, lossy_video_note
-from safety_layer.detector.motion import MotionDetector
+from safety_layer.detector.motion import MotionDetector, lagged_states
 from safety_layer.detector.threshold import conformal_threshold
 from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
 
@@ -253,3 +253,35 @@ def test_a_min_p_combination_ranks_each_member_among_its_calibration_scores(synt
         run(draccus.parse(TrainDetectorConfig, args=[*args[:-1], "--combination=mean"]))
     with pytest.raises(ValueError, match="keep --threshold.calibration_fraction above 0"):
         run(draccus.parse(TrainDetectorConfig, args=[*args, "--threshold.calibration_fraction=0"]))
+
+
+def test_a_state_conditioned_temporal_member_is_trained_on_the_states_at_both_ends(synth_video_datasets, tmp_path):
+    nominal, val = synth_video_datasets
+    scene = "observation.images.scene"
+    args = [f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
+            f"--camera_keys=[{CAM},{scene}]", f"--motion.camera_key={scene}", "--motion.lag=2",
+            "--motion.state_key=observation.state", "--motion.state_indices=[0,1,2,6]", "--motion.state_weight=3",
+            "--backbone.image_size=32", "--dino.enabled=false", "--threshold.method=conformal",
+            "--threshold.false_alarm_rate=0.25", "--progress=false"]
+    out = run(draccus.parse(TrainDetectorConfig, args=args))
+    det, report = load_detector(out), json.loads((out / "scene_motion" / "report.json").read_text())
+    motion = det.members[f"{scene}_motion"]
+    assert motion.state_key == "observation.state" and motion.state_indices == [0, 1, 2, 6]
+    assert det.state_keys == ("observation.state",) and report["motion"]["state_weight"] == 3
+    # The bank's last 8 dimensions are the 4 state values now and 2 frames earlier, z-scored and weighted.
+    bank_eps = report["splits"]["bank_episodes"]
+    frames = load_frames("local/nominal", nominal, scene, episodes=bank_eps, progress=False)
+    states = lagged_states(frames.states, frames.episode_index, frames.frame_index, 2, [0, 1, 2, 6])
+    np.testing.assert_allclose(motion.bank.features[:, -8:].numpy(),
+                               3 * (states - states.mean(0)) / states.std(0, ddof=1), rtol=1e-3, atol=1e-4)
+    # Scored through the views, with the state, as the safety layer calls it.
+    views = {k: load_frames("local/val", val, k, progress=False) for k in det.camera_keys}
+    first = views[scene].episode_index == views[scene].episode_index[0]
+    state = load_frames("local/val", val, scene, progress=False).states[first]
+    det.reset()
+    combined = det.score({**{k: v.frames[first] for k, v in views.items()}, "observation.state": state})
+    motion.reset()
+    offline = motion.score(views[scene].frames[first], state) / det.normalizers[f"{scene}_motion"]
+    assert combined.shape == (first.sum(),) and (combined >= offline - 1e-5).all()
+    with pytest.raises(ValueError, match="needs --motion.state_indices"):
+        run(draccus.parse(TrainDetectorConfig, args=[*args, "--motion.state_indices=[]"]))

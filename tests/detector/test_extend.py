@@ -10,6 +10,7 @@ from detector_kit import make_detector
 from safety_layer import MultiCameraDetector, load_detector
 from safety_layer.cli.extend_detector import ExtendDetectorConfig, extend_detector
 from safety_layer.detector.backbone import build_backbone
+from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.data import FrameSet, load_frames
 from safety_layer.detector.extend import extend_bank, member_features, nominal_mask, without_episodes_of_types
 from safety_layer.detector.motion import MotionDetector, lagged_differences
@@ -71,6 +72,16 @@ def test_a_temporal_member_adds_the_differences_of_frames_whose_lag_window_is_no
     assert keep.tolist() == [F, F, F, F, F, T, T]
     expected = motion.features(lagged_differences(frames.frames, frames.episode_index, frames.frame_index, 2)[keep])
     torch.testing.assert_close(features, expected)
+    # A state-conditioned member adds the robot states at both ends of each of those differences.
+    conditioned = MotionDetector(motion.backbone, MemoryBank.from_raw_features(torch.zeros(2, motion.feature_dim + 2)),
+                                 lag=2, state_key="observation.state", state_indices=[1], arch="resnet18",
+                                 camera_key=WRIST, frame_hw=bank_frames.shape[1:3], image_size=64)
+    with pytest.raises(ValueError, match="does not hold"):
+        member_features(conditioned, frames, "after_anomaly")
+    frames.states = np.stack([np.zeros(7), 10.0 * np.arange(7)], axis=1)  # state[1] of frame t: 10 t
+    features = member_features(conditioned, frames, "after_anomaly")
+    torch.testing.assert_close(features[:, :-2], expected)
+    assert features[:, -2:].tolist() == [[50.0, 30.0], [60.0, 40.0]]  # frames 5 and 6, and 3 and 4
 
 
 def test_the_command_extends_every_member_and_reports_the_checks_with_both_banks(synth_frames, synth_video_datasets,

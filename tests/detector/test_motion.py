@@ -1,4 +1,5 @@
-"""MotionDetector: the change over `lag` frames, scored online exactly as offline, saved and loaded by kind."""
+"""MotionDetector: the change over `lag` frames (optionally with the robot state at both ends), scored online
+exactly as offline, saved and loaded by kind."""
 
 import json
 
@@ -12,7 +13,7 @@ from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.detector.backbone import build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.data import FrameSet
-from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.motion import MotionDetector, lagged_differences, lagged_states
 from safety_layer.detector.multi import score_episodes
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
@@ -129,4 +130,85 @@ def test_a_motion_member_saves_loads_and_keeps_its_kind(motion, scenes, tmp_path
         MultiCameraDetector({WRIST: wrist, SCENE: motion}, {WRIST: 2.0, SCENE: 3.0})
     with pytest.raises(ValueError, match="lag must be >= 1"):
         MotionDetector(motion.backbone, motion.bank, lag=0, arch="resnet18", camera_key=SCENE, frame_hw=(128, 128),
+                       image_size=64)
+
+
+STATE = "observation.state"
+STATE_INDICES = [0, 1]
+
+
+def test_lagged_states_pair_each_frame_with_the_state_lag_frames_earlier():
+    states = np.array([[0, 9], [1, 9], [2, 9], [3, 9], [4, 9], [50, 9], [51, 9]], np.float64)
+    ep, frame_index = np.array([0, 0, 0, 0, 0, 1, 1]), np.array([0, 1, 2, 3, 4, 0, 1])
+    paired = lagged_states(states, ep, frame_index, lag=3, indices=[0])
+    # The same reference frames as lagged_differences: the episode's first until 3 frames precede.
+    assert paired.tolist() == [[0, 0], [1, 0], [2, 0], [3, 0], [4, 1], [50, 50], [51, 50]]
+    with pytest.raises(ValueError, match="S > 2"):
+        lagged_states(states, ep, frame_index, lag=3, indices=[2])
+    states[3, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf"):
+        lagged_states(states, ep, frame_index, lag=3, indices=[0])
+
+
+def drift_states(episode_frames, velocity):
+    """The state of an arm whose motion drifts the view: how far it has moved since the episode began."""
+    return np.stack([velocity * t for t in range(len(episode_frames))])
+
+
+def make_state_conditioned(nominal, motion_states, weight=8.0) -> MotionDetector:
+    torch.manual_seed(0)
+    n_state = 2 * len(STATE_INDICES)
+    det = MotionDetector(
+        build_backbone("resnet18", "random", feature_layer="layer2"),
+        MemoryBank.from_raw_features(torch.zeros(2, feature_dim("resnet18", "layer2") + n_state)), lag=LAG,
+        state_key=STATE, state_indices=STATE_INDICES, arch="resnet18", camera_key=SCENE, frame_hw=(128, 128),
+        image_size=64)
+    frames, states = np.concatenate(nominal), np.concatenate(motion_states)
+    ep = np.repeat(np.arange(len(nominal)), [len(e) for e in nominal])
+    frame_index = np.concatenate([np.arange(len(e)) for e in nominal])
+    raw = torch.cat([det.features(lagged_differences(frames, ep, frame_index, LAG)),
+                     torch.from_numpy(lagged_states(states, ep, frame_index, LAG, STATE_INDICES))], 1)
+    weights = torch.cat([torch.ones(raw.shape[1] - n_state), torch.full((n_state,), weight)])
+    det.bank = MemoryBank.from_raw_features(raw, weights)
+    return det
+
+
+def test_a_state_conditioned_member_flags_motion_the_state_does_not_explain(tmp_path):
+    rng = np.random.default_rng(5)
+    starts = [rng.uniform(-0.1, 0.1, 2) for _ in range(8)]
+    velocities = [rng.choice([-1, 1], 2) * rng.uniform(0.002, 0.006, 2) for _ in range(8)]
+    nominal = [episode(rng, s, v) for s, v in zip(starts, velocities, strict=True)]
+    det = make_state_conditioned(nominal, [drift_states(e, v) for e, v in zip(nominal, velocities, strict=True)])
+    # A new scene drifting as one of the nominal episodes' did, with the arm state that drift came with.
+    velocity = velocities[0]
+    moving = episode(rng, np.zeros(2), velocity)
+    explained = {SCENE: moving, STATE: drift_states(moving, velocity)}
+    unexplained = {SCENE: moving, STATE: drift_states(moving, np.zeros(2))}  # the state says: nothing moved
+    scores = {}
+    for name, views in (("explained", explained), ("unexplained", unexplained)):
+        det.reset()
+        scores[name] = det.score_views(views)[SCENE]
+    # The same frames: only the state tells them apart, and where it says nothing moved, motion is anomalous.
+    assert (scores["unexplained"][LAG:] > scores["explained"][LAG:]).all()
+    # Online, frame by frame with skipped frames observed, as offline; and after a save and load.
+    det.reset()
+    for t in range(4):
+        det.observe({SCENE: moving[t : t + 1], STATE: explained[STATE][t : t + 1]})
+    np.testing.assert_allclose(det.score(moving[4:], explained[STATE][4:]), scores["explained"][4:], rtol=1e-5,
+                               atol=0.05)
+    det.save_pretrained(tmp_path / "motion")
+    loaded = load_detector(tmp_path / "motion")
+    assert loaded.state_key == STATE and loaded.state_indices == STATE_INDICES and loaded.state_keys == (STATE,)
+    loaded.reset()
+    np.testing.assert_allclose(loaded.score_views(unexplained)[SCENE], scores["unexplained"], rtol=1e-6)
+    with pytest.raises(KeyError, match="observation.state"):
+        loaded.score_views({SCENE: moving})
+    with pytest.raises(ValueError, match="pass the states"):
+        loaded.score(moving)
+    with pytest.raises(ValueError, match="needs both state_key and state_indices"):
+        MotionDetector(det.backbone, det.bank, state_key=STATE, arch="resnet18", camera_key=SCENE,
+                       frame_hw=(128, 128), image_size=64)
+    with pytest.raises(ValueError, match=r"\+ 4 state dims"):
+        MotionDetector(det.backbone, MemoryBank.from_raw_features(torch.zeros(2, 128)), state_key=STATE,
+                       state_indices=STATE_INDICES, arch="resnet18", camera_key=SCENE, frame_hw=(128, 128),
                        image_size=64)

@@ -489,3 +489,31 @@ def test_release_pauses_and_those_an_alarm_ended_are_counted_and_paired_runs_are
     # A policy that asked to let go a step later was not replayed alike.
     later = episode([0.0] * 11, seed=0, opens_from=3)
     assert paired_comparison([unpaused], [later])["untouched_differing"] == 1
+
+
+class StateConditionedScorer(BrightnessScorer):
+    """A scorer that, like a state-conditioned temporal member, also judges the robot state."""
+
+    state_keys = ("observation.state",)
+
+    def __init__(self, **kw):
+        super().__init__(threshold=0.9, **kw)
+        self.seen = []
+
+    def score_views(self, views):
+        self.seen.append(views["observation.state"])
+        return super().score_views(views)
+
+
+def test_a_detector_that_judges_the_state_gets_it_and_holds_still_when_it_is_not_finite(obs):
+    detector = StateConditionedScorer()
+    layer = make_layer(detector)
+    layer.reset()
+    layer.select_action(obs)
+    state = obs["observation.state"].numpy().reshape(1, -1)
+    assert not layer.records[-1].fail_safe and detector.seen[-1].dtype == np.float64
+    np.testing.assert_array_equal(detector.seen[-1], state)
+    obs["observation.state"][0, -1] = float("nan")  # not an end-effector index: only the detector reads it
+    action = layer.select_action(obs)
+    assert "observation.state holds NaN or inf" in layer.records[-1].fail_safe
+    assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
