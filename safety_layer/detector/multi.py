@@ -102,8 +102,8 @@ def member_name(det: AnomalyDetector) -> str:
 class MultiCameraDetector:
     """Named `AnomalyDetector`s (per camera, and temporal); anomalous iff the largest member's score, in
     the units `combination` gives them, reaches the threshold. `min_p` needs each member's scores of the
-    held-out nominal calibration frames (`calibration_scores`); with `max_ratio` they are optional and
-    kept, so a later probe can compare the two on the same frames."""
+    held-out nominal calibration frames (`calibration_scores`); with `max_ratio` they are optional (the
+    trainer stores them either way)."""
 
     def __init__(self, members: dict[str, AnomalyDetector], normalizers: dict[str, float], threshold: float = 1.0,
                  threshold_info: dict | None = None, debounce_n: int = 2, debounce_m: int = 3, extra: dict | None = None,
