@@ -133,10 +133,9 @@ class MotionDetector(AnomalyDetector):
         if self.state_key is not None and states is None:
             raise ValueError(f"this temporal member judges the arm's motion from {self.state_key!r}: pass the "
                              "states of the frames (score_views takes them from the views)")
-        if self.state_key is not None:
-            # Both are checked before either history takes them in, so the two histories stay aligned.
-            if len(_checked_states(states, self.state_indices)) != len(frames):
-                raise ValueError(f"{len(frames)} frames but {len(states)} states")
+        # States and frames are both checked before either history takes them in, so the two stay aligned.
+        if self.state_key is not None and len(_checked_states(states, self.state_indices)) != len(frames):
+            raise ValueError(f"{len(frames)} frames but {len(states)} states")
         features = self.features(self._differences(frames))
         if self.state_key is not None:
             features = torch.cat([features, torch.from_numpy(self._lagged_states(states))], dim=1)
