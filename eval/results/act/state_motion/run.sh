@@ -2,9 +2,8 @@
 # ACT with the preset's detector and with the same detector's temporal member conditioned on the robot state
 # (--motion.state_key), trained alike on the same splits, each evaluated with the layer on the same seed sets.
 #   bash eval/results/act/state_motion/run.sh
-# after `bash eval/record_datasets.sh`, `uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml`
-# and ACT's nominal rollouts and success model (the first steps of eval/run_safety_evaluation.sh with
-# OUT=outputs/safety_eval_act N_ROLLOUTS=100 ENV_ARGS=--env.target_colour=blue).
+# after `bash eval/record_datasets.sh` and `uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml`.
+# Every step is skipped when its output exists, so a rerun resumes.
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
@@ -12,6 +11,16 @@ CKPT=outputs/train/act-cpu-small/checkpoints/001000/pretrained_model
 OUT=${OUT:-outputs/safety_eval_act}
 SEEDS=${SEEDS:-200000 300000 400000}
 STATE_ARGS=(--motion.state_key=observation.state --motion.state_indices='[0,1,2,6]' --motion.state_weight=4)
+mkdir -p "$OUT"
+if [[ ! -f "$OUT/success_model/.done" ]]; then  # ACT's nominal rollouts: its success model, and its detectors' bank
+    rm -rf "$OUT/nominal_rollouts"
+    uv run bowl-record --root="$OUT/nominal_rollouts" --policy.path="$CKPT" --n_episodes=100 --seed=50000 \
+        --repo_id=local/policy_nominal --env.target_colour=blue > "$OUT/record.log" 2>&1
+    uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
+        --dataset.repo_id=local/policy_nominal --dataset.root="$OUT/nominal_rollouts" \
+        --output_dir="$OUT/success_model" > "$OUT/fit.log" 2>&1
+    touch "$OUT/success_model/.done"
+fi
 train() {  # DETECTOR_DIR [extra flags]
     local dir=$1; shift
     [[ -f "$dir/multi_camera.json" ]] && return
