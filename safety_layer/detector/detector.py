@@ -70,11 +70,10 @@ class AnomalyDetector:
         debounce_n: int = 2, debounce_m: int = 3, batch_size: int = 64, device: str | torch.device = "cpu",
         roi: tuple[float, float, float, float] | None = None, extra: dict | None = None,
     ):
-        expected_dim = feature_dim(arch, backbone.feature_layer) + self._conditioning_dim()
-        if expected_dim != bank.dim:
+        image_dim, state_dim = feature_dim(arch, backbone.feature_layer), self._conditioning_dim()
+        if image_dim + state_dim != bank.dim:
             raise ValueError(f"bank feature dim {bank.dim} does not match {arch} {backbone.feature_layer}'s "
-                             f"{expected_dim - self._conditioning_dim()}"
-                             + (f" + {self._conditioning_dim()} state dims" if self._conditioning_dim() else ""))
+                             f"{image_dim}" + (f" + {state_dim} state dims" if state_dim else ""))
         NofMDebounce(debounce_n, debounce_m)  # validates n, m
         self.device = torch.device(device)
         self.backbone = backbone.to(self.device).eval()
