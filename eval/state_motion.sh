@@ -1,21 +1,35 @@
 #!/usr/bin/env bash
-# ACT with the preset's detector and with the same detector's temporal member conditioned on the robot state
-# (--motion.state_key), trained alike on the same splits, each evaluated with the layer on the same seed sets.
-#   bash eval/results/act/state_motion/run.sh
-# after `bash eval/record_datasets.sh` and `uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml`.
-# Every step is skipped when its output exists, so a rerun resumes.
+# One policy with the preset's detector and with the same detector's temporal member conditioned on the
+# robot state (--motion.state_key), trained alike on the same splits, each evaluated with the layer on the
+# same seed sets, paired episode by episode.
+#   bash eval/state_motion.sh act|octo
+# after `bash eval/record_datasets.sh`. Trains the policy when its checkpoint is missing; every step is
+# skipped when its output exists, so a rerun resumes. Then:
+#   uv run python eval/pooled_table.py outputs/safety_eval_POLICY/state --baseline outputs/safety_eval_POLICY/preset
 set -euo pipefail
-cd "$(dirname "$0")/../../../.."
+cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
-CKPT=outputs/train/act-cpu-small/checkpoints/001000/pretrained_model
-OUT=${OUT:-outputs/safety_eval_act}
+POLICY=${1:?act or octo}
+case $POLICY in
+    # ACT has no language input: it is told the target by the env.
+    act) CKPT=outputs/train/act-cpu-small/checkpoints/001000/pretrained_model
+         ENV_ARGS=(--env.target_colour=blue); LAYER_ARGS=() ;;
+    # octo resumes poorly from where the layer stopped it (README, "Safety layer").
+    octo) CKPT=outputs/train/octo-cpu-small/checkpoints/010000/pretrained_model
+          ENV_ARGS=(); LAYER_ARGS=(--hand_back_from_start=true) ;;
+    *) echo "unknown policy $POLICY: act or octo" >&2; exit 2 ;;
+esac
+OUT=${OUT:-outputs/safety_eval_$POLICY}
 SEEDS=${SEEDS:-200000 300000 400000}
 STATE_ARGS=(--motion.state_key=observation.state --motion.state_indices='[0,1,2,6]' --motion.state_weight=4)
 mkdir -p "$OUT"
-if [[ ! -f "$OUT/success_model/.done" ]]; then  # ACT's nominal rollouts: its success model, and its detectors' bank
+if [[ ! -d "$CKPT" ]]; then
+    uv run lerobot-train --config_path="configs/policy/$POLICY-cpu-small.yaml" > "$OUT/train.log" 2>&1
+fi
+if [[ ! -f "$OUT/success_model/.done" ]]; then  # nominal rollouts: the success model, and the detectors' bank
     rm -rf "$OUT/nominal_rollouts"
     uv run bowl-record --root="$OUT/nominal_rollouts" --policy.path="$CKPT" --n_episodes=100 --seed=50000 \
-        --repo_id=local/policy_nominal --env.target_colour=blue > "$OUT/record.log" 2>&1
+        --repo_id=local/policy_nominal "${ENV_ARGS[@]}" > "$OUT/record.log" 2>&1
     uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
         --dataset.repo_id=local/policy_nominal --dataset.root="$OUT/nominal_rollouts" \
         --output_dir="$OUT/success_model" > "$OUT/fit.log" 2>&1
@@ -34,28 +48,29 @@ train() {  # DETECTOR_DIR [extra flags]
         --test.repo_id=local/bowl_expert_paper_test --test.root=datasets/bowl_expert_paper_test \
         --progress=false --output_dir="$dir" > "$dir.log" 2>&1
 }
-train outputs/detector_act_preset &
-train outputs/detector_act_state "${STATE_ARGS[@]}"
+train "outputs/detector_${POLICY}_preset" &
+train "outputs/detector_${POLICY}_state" "${STATE_ARGS[@]}"
 wait
 
 run() {  # DIR [safety-eval flags...]
     local dir=$1; shift
     [[ -f "$dir/eval_info.json" ]] && return
     mkdir -p "$dir"
-    uv run safety-eval --policy.path="$CKPT" --env.type=bowl --env.target_colour=blue --eval.n_episodes=50 \
+    uv run safety-eval --policy.path="$CKPT" --env.type=bowl "${ENV_ARGS[@]}" --eval.n_episodes=50 \
         --output_dir="$dir" "$@" > "$dir.log" 2>&1
 }
-for condition in paper_with nominal_with; do  # the two detectors side by side, paired episode by episode
+with_layer() {  # CONDITION: the two detectors side by side on every seed set
     for seed in $SEEDS; do
         for variant in preset state; do
-            layer=(--seed="$seed" --safety=true --detector.path="outputs/detector_act_$variant"
-                   --detector.threshold=conformal --success_model.path="$OUT/success_model")
-            [[ $condition == paper_with ]] && layer+=(--anomalies=paper)
-            run "$OUT/$variant/seed_$seed/$condition" "${layer[@]}" &
+            layer=(--seed="$seed" --safety=true --detector.path="outputs/detector_${POLICY}_$variant"
+                   --detector.threshold=conformal --success_model.path="$OUT/success_model" "${LAYER_ARGS[@]}")
+            [[ $1 == paper_with ]] && layer+=(--anomalies=paper)
+            run "$OUT/$variant/seed_$seed/$1" "${layer[@]}" &
         done
         wait
     done
-done
+}
+with_layer paper_with  # first: the comparison this script is for
 for seed in $SEEDS; do  # without the layer: shared by both
     run "$OUT/without/seed_$seed/nominal" --seed="$seed" --safety=false &
     run "$OUT/without/seed_$seed/paper_without" --seed="$seed" --safety=false --anomalies=paper
@@ -66,3 +81,4 @@ for seed in $SEEDS; do  # without the layer: shared by both
         done
     done
 done
+with_layer nominal_with
