@@ -109,6 +109,9 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
     info: dict = {"source": source, "base_detector": str(cfg.detector.path),
                   "checks_compare_with": str(cfg.compare_with or cfg.detector.path), "members": {}}
     for name, member in _members(new).items():
+        if not hasattr(member, "bank"):  # a sharpness member: its nominal statistics are its units, kept as they are
+            info["members"][name] = {"kept": f"a {member.kind} member has no memory bank"}
+            continue
         features = member_features(member, added[member.camera_key], cfg.frames)
         before = len(member.bank)
         if len(features):

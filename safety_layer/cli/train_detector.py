@@ -5,6 +5,7 @@
         [--config_path=configs/detector/cpu-small.yaml] \
         [--camera_keys='[observation.images.wrist,observation.images.scene]']   # one detector per camera
         [--motion.camera_key=observation.images.scene]    # + a temporal member on the fixed camera
+        [--sharpness.camera_key=observation.images.wrist]  # + a blur check on the wrist camera
 """
 
 import dataclasses
@@ -19,9 +20,10 @@ from safety_layer.detector.train import TrainDetectorConfig, train_detector, tra
 def run(cfg: TrainDetectorConfig) -> Path:
     out = Path(cfg.output_dir)
     config = dataclasses.asdict(cfg)
-    if cfg.motion.camera_key is not None and not cfg.camera_keys:
-        raise ValueError("a temporal member (--motion.camera_key) is judged beside frame detectors: give "
-                         "--camera_keys='[...]' with that camera among them")
+    for option, member in (("motion", "a temporal member"), ("sharpness", "a sharpness member")):
+        if getattr(cfg, option).camera_key is not None and not cfg.camera_keys:
+            raise ValueError(f"{member} (--{option}.camera_key) is judged beside frame detectors: give "
+                             "--camera_keys='[...]' with that camera among them")
     if cfg.camera_keys:
         det, report, member_reports = train_multi_camera(cfg)
     else:

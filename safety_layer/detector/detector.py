@@ -56,7 +56,68 @@ class _FeaturePass(torch.nn.Module):
         return self.trunk.features(x)
 
 
-class AnomalyDetector:
+class DetectorMember:
+    """What every member of a detector shares, whatever its scores describe: a threshold with the
+    operating points stored beside it, a debounce window, and the views interface the safety layer calls.
+    Subclasses set `kind` and `camera_key` and implement `score(frames)`."""
+
+    kind: str
+    camera_key: str
+    threshold: float
+    threshold_info: dict
+    debounce_n: int
+    debounce_m: int
+
+    def score(self, frames: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def is_anomalous(self, frames: np.ndarray) -> np.ndarray:
+        """Per-frame decisions (no debounce), bool (B,)."""
+        return self.score(frames) >= self.threshold
+
+    def use_threshold(self, method: str | float) -> None:
+        """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"),
+        or to a given score (a number, e.g. read off the report's score histogram), so a deployment can trade
+        recall for false alarms without retraining."""
+        self.threshold, self.threshold_info = operating_point(self.threshold_info, method)
+
+    @property
+    def start_threshold(self) -> float | None:
+        """The level an episode's first frames are judged against (`start_conformal_threshold`), if stored."""
+        return start_threshold_of(self.threshold_info)
+
+    @property
+    def camera_keys(self) -> tuple[str, ...]:
+        return (self.camera_key,)
+
+    @property
+    def has_release_check(self) -> bool:
+        """Whether it judges the frame about to let go (`safety_layer.detector.release`): a frame member may."""
+        return False
+
+    @property
+    def state_keys(self) -> tuple[str, ...]:
+        """Non-image observation keys `score_views` needs beside the cameras: none for a frame detector."""
+        return ()
+
+    def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The safety layer's interface: {camera key: scores} for a dict of each camera's frames."""
+        if self.camera_key not in views:
+            raise KeyError(f"no frames of camera {self.camera_key!r} (got {sorted(views)})")
+        return {self.camera_key: self.score(views[self.camera_key])}
+
+    def make_debouncer(self) -> NofMDebounce:
+        """A fresh N-of-M debouncer with the window this detector was calibrated with."""
+        return NofMDebounce(self.debounce_n, self.debounce_m)
+
+    def reset(self) -> None:
+        """Starts a new episode. A frame detector keeps no state; a temporal one forgets its history."""
+
+    def observe(self, views: dict[str, np.ndarray]) -> None:
+        """Takes in frames that are not scored (the safety layer's skipped frames); a no-op here."""
+
+
+class AnomalyDetector(DetectorMember):
     """Scores uint8 camera frames by their distance to nominal features; anomalous iff score >= threshold."""
 
     # What a frame's features describe; saved with the artifact, so a loader cannot mix the kinds up.
@@ -102,11 +163,6 @@ class AnomalyDetector:
     def feature_dim(self) -> int:
         return self.bank.dim
 
-    @property
-    def state_keys(self) -> tuple[str, ...]:
-        """Non-image observation keys `score_views` needs beside the cameras: none for a frame detector."""
-        return ()
-
     def _feature_pass(self, x: torch.Tensor) -> torch.Tensor:
         """The trunk's feature pass, run as a TorchScript trace of it. A trace executes without holding
         Python's GIL, so scoring on the safety layer's worker thread no longer stalls a policy whose step
@@ -134,21 +190,6 @@ class AnomalyDetector:
         """Anomaly scores, float32 (B,): distance to the nearest nominal features in z-scored space."""
         return self.bank.score(self.features(frames)).numpy().astype(np.float32)
 
-    def is_anomalous(self, frames: np.ndarray) -> np.ndarray:
-        """Per-frame decisions (no debounce), bool (B,)."""
-        return self.score(frames) >= self.threshold
-
-    def use_threshold(self, method: str | float) -> None:
-        """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"),
-        or to a given score (a number, e.g. read off the report's score histogram), so a deployment can trade
-        recall for false alarms without retraining."""
-        self.threshold, self.threshold_info = operating_point(self.threshold_info, method)
-
-    @property
-    def start_threshold(self) -> float | None:
-        """The level an episode's first frames are judged against (`start_conformal_threshold`), if stored."""
-        return start_threshold_of(self.threshold_info)
-
     def set_release_check(self, bank: MemoryBank, info: dict) -> None:
         """Gives this member a release check: `bank` of release frames, `info["value"]` its level."""
         if bank.dim != self.feature_dim:
@@ -170,26 +211,6 @@ class AnomalyDetector:
         """One frame's release score over the release level: >= 1 means it does not look like a nominal
         release (the safety layer's release check)."""
         return float(self.release_scores(views[self.camera_key])[0] / self.release_info["value"])
-
-    @property
-    def camera_keys(self) -> tuple[str, ...]:
-        return (self.camera_key,)
-
-    def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """The safety layer's interface: {camera key: scores} for a dict of each camera's frames."""
-        if self.camera_key not in views:
-            raise KeyError(f"no frames of camera {self.camera_key!r} (got {sorted(views)})")
-        return {self.camera_key: self.score(views[self.camera_key])}
-
-    def make_debouncer(self) -> NofMDebounce:
-        """A fresh N-of-M debouncer with the window this detector was calibrated with."""
-        return NofMDebounce(self.debounce_n, self.debounce_m)
-
-    def reset(self) -> None:
-        """Starts a new episode. A frame detector keeps no state; a temporal one forgets its history."""
-
-    def observe(self, views: dict[str, np.ndarray]) -> None:
-        """Takes in frames that are not scored (the safety layer's skipped frames); a no-op here."""
 
     def config_dict(self) -> dict:
         return {

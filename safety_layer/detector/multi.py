@@ -14,7 +14,11 @@ calibrated on the combined scores of the same held-out nominal episodes. Two way
   held-out nominal frames, so the members agree over their whole range: the largest is the smallest
   p-value. Scores above all of a member's calibration scores share its smallest p-value, 1/(n+1).
 
-Members are named: a frame detector by its camera key, a temporal one by `motion_member_name(camera)`.
+A sharpness member (`safety_layer.detector.sharpness`) on the wrist camera sees the blur the frame
+members' features are trained to ignore.
+
+Members are named: a frame detector by its camera key, a temporal one by `motion_member_name(camera)`, a
+sharpness one by `sharpness_member_name(camera)`.
 """
 
 import json
@@ -33,9 +37,12 @@ from safety_layer.detector.detector import (
     start_threshold_of,
 )
 from safety_layer.detector.motion import MotionDetector
+from safety_layer.detector.sharpness import SharpnessDetector
 
 FORMAT_VERSION = 1
-DETECTOR_KINDS = {cls.kind: cls for cls in (AnomalyDetector, MotionDetector)}
+DETECTOR_KINDS = {cls.kind: cls for cls in (AnomalyDetector, MotionDetector, SharpnessDetector)}
+# A member's name: its camera key, with the suffix of its kind for members that are not frame detectors.
+MEMBER_SUFFIXES = {MotionDetector.kind: "_motion", SharpnessDetector.kind: "_sharpness"}
 CALIBRATION_SCORES_FILE = "calibration_scores.safetensors"
 COMBINATIONS = {"max_ratio": "max over members of score / member normalizer",
                 "min_p": "-log10 of the smallest conformal p-value over members"}
@@ -86,7 +93,11 @@ def score_episodes(det, frames: dict) -> dict[str, np.ndarray]:
 
 
 def motion_member_name(camera_key: str) -> str:
-    return f"{camera_key}_motion"
+    return camera_key + MEMBER_SUFFIXES[MotionDetector.kind]
+
+
+def sharpness_member_name(camera_key: str) -> str:
+    return camera_key + MEMBER_SUFFIXES[SharpnessDetector.kind]
 
 
 def member_dirname(name: str) -> str:
@@ -94,9 +105,10 @@ def member_dirname(name: str) -> str:
 
 
 def member_name(det: AnomalyDetector) -> str:
-    """The name a member goes by: its camera key, or for a temporal member `motion_member_name` of it."""
+    """The name a member goes by: its camera key, or for a temporal or sharpness member `motion_member_name`
+    or `sharpness_member_name` of it."""
     kind = getattr(det, "kind", AnomalyDetector.kind)  # any scorer with a camera_key can be a frame member
-    return motion_member_name(det.camera_key) if kind == MotionDetector.kind else det.camera_key
+    return det.camera_key + MEMBER_SUFFIXES.get(kind, "")
 
 
 class MultiCameraDetector:

@@ -29,9 +29,11 @@ from safety_layer.detector.multi import (
     member_dirname,
     member_units,
     motion_member_name,
+    sharpness_member_name,
 )
 from safety_layer.detector.preprocess import crop_roi, validate_roi
 from safety_layer.detector.release import ReleaseCheckConfig, fit_release_check
+from safety_layer.detector.sharpness import SharpnessDetector
 from safety_layer.detector.threshold import (
     ThresholdResult,
     conformal_threshold,
@@ -114,6 +116,14 @@ class MotionConfig:
 
 
 @dataclass
+class SharpnessConfig:
+    # Adds a sharpness member on this camera (one of `camera_keys`, e.g. the wrist camera): how far a
+    # frame's fine detail falls below the nominal frames' (`SharpnessDetector`), which catches the blur
+    # DINO's augmentations train the frame members to ignore. None: no sharpness member.
+    camera_key: str | None = None
+
+
+@dataclass
 class TrainDetectorConfig:
     dataset: DatasetSpec = field(default_factory=DatasetSpec)
     val: DatasetSpec = field(default_factory=DatasetSpec)
@@ -147,6 +157,7 @@ class TrainDetectorConfig:
     bank: BankConfig = field(default_factory=BankConfig)
     threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
+    sharpness: SharpnessConfig = field(default_factory=SharpnessConfig)
     release: ReleaseCheckConfig = field(default_factory=ReleaseCheckConfig)
     # Also evaluate the same backbone without DINO fine-tuning, to measure what fine-tuning buys.
     compare_without_finetuning: bool = True
@@ -539,6 +550,29 @@ def train_motion_member(cfg: TrainDetectorConfig, camera: AnomalyDetector, camer
     return det, report
 
 
+def train_sharpness_member(cfg: TrainDetectorConfig, camera: AnomalyDetector, camera_report: dict) -> tuple:
+    """A sharpness member on a trained camera member's region of interest and episode splits: its
+    statistics come from the bank episodes; it is calibrated and evaluated on the same held-out episodes.
+    Returns (SharpnessDetector, its report, laid out like a camera's)."""
+    t_start = time.perf_counter()
+    sets = camera_report["frame_sets"]
+    det = SharpnessDetector.fit(sets["bank"].frames, camera_key=camera.camera_key, frame_hw=camera.frame_hw,
+                                roi=camera.roi, debounce_n=cfg.threshold.debounce_n,
+                                debounce_m=cfg.threshold.debounce_m)
+    scores = {split: None if sets[split] is None or len(sets[split]) == 0 else det.score(sets[split].frames)
+              for split in ("calibration", "val_fit", "val_test")}
+    evaluation = evaluate_scores(det, scores, cfg.threshold, sets["calibration"], sets["val_fit"], sets["val_test"])
+    report = {key: camera_report[key] for key in ("splits", "test_source", "val_test", "camera_key", "frame_hw",
+                                                  "roi", "frame_sets")}
+    report.update(metrics=evaluation["metrics"], scores=evaluation["scores"],
+                  score_unit="largest shortfall of log detail energy below the nominal mean, in nominal stds")
+    if "without_finetuning" in camera_report:  # nothing to fine-tune: the same member either way
+        report["without_finetuning"], report["without_finetuning_scores"] = evaluation["metrics"], evaluation["scores"]
+    report["timings"] = {"total_train_s": time.perf_counter() - t_start, "bank_frames": len(sets["bank"])}
+    det.extra = {"metrics": evaluation["metrics"], "timings": report["timings"]}
+    return det, report
+
+
 def _normalizer(metrics: dict, fallback: float) -> float:
     """A camera's unit of score: its per-frame conformal threshold (a high nominal quantile)."""
     conformal = metrics["candidates"].get("conformal")
@@ -588,6 +622,10 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
     if motion_key is not None and motion_key not in keys:
         raise ValueError(f"motion.camera_key {motion_key!r} must be one of camera_keys {keys}: the temporal member "
                          "uses that camera's backbone")
+    sharpness_key = cfg.sharpness.camera_key
+    if sharpness_key is not None and sharpness_key not in keys:
+        raise ValueError(f"sharpness.camera_key {sharpness_key!r} must be one of camera_keys {keys}: the sharpness "
+                         "member uses that camera's frames and episode splits")
     if cfg.motion.state_key is not None and not (cfg.motion.state_indices and cfg.motion.state_weight > 0):
         raise ValueError(f"--motion.state_key={cfg.motion.state_key} needs --motion.state_indices='[...]' (which "
                          f"of its values to condition on) and --motion.state_weight > 0, got "
@@ -601,6 +639,10 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
         log.info("training the temporal member of camera %s", motion_key)
         name = motion_member_name(motion_key)
         members[name], reports[name] = train_motion_member(cfg, members[motion_key], reports[motion_key])
+    if sharpness_key is not None:
+        log.info("fitting the sharpness member of camera %s", sharpness_key)
+        name = sharpness_member_name(sharpness_key)
+        members[name], reports[name] = train_sharpness_member(cfg, members[sharpness_key], reports[sharpness_key])
     first = reports[keys[0]]
     sets = first["frame_sets"]
     names = list(members)

@@ -11,6 +11,7 @@ from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.cli.train_detector import run
 from safety_layer.detector.data import load_frames, lossy_video_note
 from safety_layer.detector.motion import MotionDetector, lagged_states
+from safety_layer.detector.sharpness import SharpnessDetector
 from safety_layer.detector.threshold import conformal_threshold
 from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
 
@@ -159,27 +160,28 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
         f"--camera_keys=[{wrist},{scene}]", f"--camera_rois={{{scene}: [0.5, 0, 1, 1]}}",
         f"--sparse_scaling_cameras=[{wrist}]", f"--motion.camera_key={wrist}", "--motion.lag=2",
-        f"--release.camera_key={wrist}", "--release.gripper_action_index=6", "--release.false_alarm_rate=0.5",
+        f"--sharpness.camera_key={wrist}", f"--release.camera_key={wrist}", "--release.gripper_action_index=6", "--release.false_alarm_rate=0.5",
         "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
         "--threshold.false_alarm_rate=0.25", "--threshold.start_false_alarm_rate=0.5", "--progress=false",
     ])
     out = run(cfg)
     det = load_detector(out)
-    wrist_motion = f"{wrist}_motion"
+    wrist_motion, wrist_sharpness = f"{wrist}_motion", f"{wrist}_sharpness"
     assert isinstance(det, MultiCameraDetector) and det.camera_keys == (wrist, scene)
-    assert list(det.members) == [wrist, scene, wrist_motion]
+    assert list(det.members) == [wrist, scene, wrist_motion, wrist_sharpness]
+    assert isinstance(det.members[wrist_sharpness], SharpnessDetector)
     # The temporal member judges the wrist camera's changes with that camera's fine-tuned backbone.
     motion = det.members[wrist_motion]
     assert isinstance(motion, MotionDetector) and motion.lag == 2 and motion.roi is None
     for name, tensor in motion.backbone.state_dict().items():
         torch.testing.assert_close(tensor, det.members[wrist].backbone.state_dict()[name])
-    for sub in ("wrist", "scene", "wrist_motion"):
+    for sub in ("wrist", "scene", "wrist_motion", "wrist_sharpness"):
         assert (out / sub / "report.md").is_file() and (out / sub / "config.json").is_file()
     # The scene camera judges its region of interest only, the wrist camera its whole frame.
     assert det.members[scene].roi == (0.5, 0.0, 1.0, 1.0) and det.members[wrist].roi is None
     # Only the named camera's frame member scales its scores by the bank's spacing, and keeps it on reload.
-    assert [k for k, m in det.members.items() if m.bank.sparse_scaling] == [wrist]
+    assert [k for k, m in det.members.items() if hasattr(m, "bank") and m.bank.sparse_scaling] == [wrist]
     assert det.members[wrist].bank.spacing.shape == (len(det.members[wrist].bank),)
     assert "region of interest [0.5, 0.0, 1.0, 1.0]" in (out / "scene" / "report.md").read_text()
     # Only the named camera keeps a release bank: the 3 bank episodes' first open frame and the 2 before each.
@@ -204,13 +206,16 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     combined = det.score(views)
     motion.reset()
     expected = np.max([det.members[k].score(views[k]) / det.normalizers[k] for k in (wrist, scene)]
-                      + [motion.score(views[wrist]) / det.normalizers[wrist_motion]], axis=0)
+                      + [motion.score(views[wrist]) / det.normalizers[wrist_motion]]
+                      + [det.members[wrist_sharpness].score(views[wrist]) / det.normalizers[wrist_sharpness]], axis=0)
     np.testing.assert_allclose(combined, expected, rtol=1e-6)
     one = {k: v[:1] for k, v in views.items()}
     level = det.members[wrist].release_info["value"]
     assert det.release_ratio(one) == pytest.approx(det.members[wrist].release_scores(one[wrist])[0] / level)
     with pytest.raises(ValueError, match="must be one of camera_keys"):
         train_multi_camera(replace(cfg, motion=replace(cfg.motion, camera_key="observation.images.front")))
+    with pytest.raises(ValueError, match="sharpness.camera_key 'observation.images.front' must be one of"):
+        train_multi_camera(replace(cfg, sharpness=replace(cfg.sharpness, camera_key="observation.images.front")))
     with pytest.raises(ValueError, match="needs >= 2 distinct cameras"):
         train_multi_camera(replace(cfg, camera_keys=[wrist, wrist]))
     with pytest.raises(KeyError, match="'observation.images.front', which is not a camera"):

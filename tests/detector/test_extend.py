@@ -14,6 +14,8 @@ from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.data import FrameSet, load_frames
 from safety_layer.detector.extend import extend_bank, member_features, nominal_mask, without_episodes_of_types
 from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.multi import sharpness_member_name
+from safety_layer.detector.sharpness import SharpnessDetector
 from safety_layer.detector.train import DatasetSpec
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
@@ -90,6 +92,10 @@ def test_the_command_extends_every_member_and_reports_the_checks_with_both_banks
     nominal_root, val_root = synth_video_datasets
     members = {key: make_detector(bank_frames, camera_key=key) for key in (WRIST, SCENE)}
     normalizers = {key: 1.01 * float(det.score(nominal).max()) for key, det in members.items()}
+    # A sharpness member has no bank: it is kept as it is. Its large unit leaves the score to the others.
+    sharpness = sharpness_member_name(WRIST)
+    members[sharpness] = SharpnessDetector.fit(bank_frames, camera_key=WRIST, frame_hw=bank_frames.shape[1:3])
+    normalizers[sharpness] = 1e6
     base = MultiCameraDetector(members, normalizers, threshold=1.0, debounce_n=2, debounce_m=3)
     base.save_pretrained(tmp_path / "det")
     cfg = ExtendDetectorConfig(dataset=DatasetSpec(repo_id="local/val", root=str(val_root)), frames="nominal",
@@ -105,7 +111,9 @@ def test_the_command_extends_every_member_and_reports_the_checks_with_both_banks
     for key in (WRIST, SCENE):
         assert info["members"][key] == {"bank_before": len(bank_frames), "added": n_nominal,
                                         "bank_after": len(bank_frames) + n_nominal}
+    assert info["members"][sharpness] == {"kept": "a sharpness member has no memory bank"}
     extended = load_detector(tmp_path / "extended")
+    np.testing.assert_array_equal(extended.members[sharpness].mean, members[sharpness].mean)
     assert extended.threshold == base.threshold and extended.normalizers == base.normalizers
     views = {key: load_frames("local/val", val_root, key, progress=False).frames[~added.anomaly] for key in (WRIST, SCENE)}
     np.testing.assert_allclose(extended.score(views), 0.0, atol=1e-2)

@@ -1,0 +1,96 @@
+"""What a sharpness member adds to a trained multi-member detector, measured without retraining the rest.
+
+    uv run python eval/sharpness_member.py --detector_path=outputs/detector_act_state \
+        --rollouts_root=outputs/safety_eval_act/nominal_rollouts --output=OUT.json
+
+Fits `SharpnessDetector` on the detector's bank frames of `--camera` (every frame of `--dataset_root`, and
+the successful rollouts that its report does not name as calibration episodes), then calibrates it and
+the combination as `safety-train-detector --sharpness.camera_key=CAMERA` does: the member's unit is its
+conformal quantile on the calibration frames, the combined threshold the conformal quantile of the
+combined calibration scores, and the max-F1 threshold is fit on `--val_root`. Every member is scored
+through the same `score_views` the safety layer calls. Reports, with and without the member, frame AUROC,
+F1 at the max-F1 threshold, precision / recall / F1 at the conformal one, rollout TPR on the test
+episodes and TNR on the calibration episodes, and recall per anomaly type.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from emit import emit
+from member_scores import detector_and_calibration, labelled_scores
+
+from safety_layer.detector.data import load_frames
+from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
+from safety_layer.detector.multi import combined_score, sharpness_member_name
+from safety_layer.detector.sharpness import SharpnessDetector
+from safety_layer.detector.threshold import conformal_threshold, max_f1_threshold
+
+
+def bank_frames(detector_path: Path, dataset_root: Path, rollouts_root: Path, camera: str) -> np.ndarray:
+    """The camera's frames of the detector's bank: the nominal dataset and the non-calibration rollouts."""
+    calibration = set(json.loads((detector_path / "report.json").read_text())["splits"]["calibration_episodes"])
+    rollouts = load_frames("local/rollouts", rollouts_root, camera, progress=False)
+    bank_rollouts = [e for e in rollouts.successful_episodes() if e not in calibration]
+    nominal = load_frames("local/nominal", dataset_root, camera, progress=False)
+    return np.concatenate([nominal.frames, rollouts.select_episodes(bank_rollouts).frames])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--detector_path", type=Path, required=True)
+    parser.add_argument("--rollouts_root", type=Path, required=True,
+                        help="the rollouts the detector was trained with (its --rollouts.root)")
+    parser.add_argument("--dataset_root", type=Path, default=Path("datasets/bowl_expert"))
+    parser.add_argument("--val_root", type=Path, default=Path("datasets/bowl_expert_paper_val"))
+    parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
+    parser.add_argument("--camera", default="observation.images.wrist")
+    parser.add_argument("--false_alarm_rate", type=float, default=0.01)
+    parser.add_argument("--output", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    det, calibration, calibration_episodes = detector_and_calibration(args.detector_path, args.rollouts_root,
+                                                                      "no combination to add a member to")
+    member = det.members[args.camera]
+    sharpness = SharpnessDetector.fit(bank_frames(args.detector_path, args.dataset_root, args.rollouts_root,
+                                                  args.camera),
+                                      camera_key=args.camera, frame_hw=member.frame_hw, roi=member.roi)
+    episodes = sorted(set(calibration_episodes.tolist()))
+    calibration_frames = load_frames("local/calibration", args.rollouts_root, args.camera, episodes=episodes,
+                                     progress=False).frames
+    raw = sharpness.score(calibration_frames)
+    normalizer = conformal_threshold(raw, args.false_alarm_rate).value
+    name = sharpness_member_name(args.camera)
+    with_member = {**calibration, name: raw / normalizer}
+    splits = {}
+    for split, root in (("val", args.val_root), ("test", args.test_root)):
+        scores, labelled = labelled_scores(det, root)
+        scores[name] = sharpness.score(load_frames("local/labelled", root, args.camera, progress=False).frames) / normalizer
+        splits[split] = (scores, labelled)
+    n, m = det.debounce_n, det.debounce_m
+    results = {}
+    for variant, members in (("without", calibration), ("with_sharpness", with_member)):
+        nominal = combined_score(members)
+        threshold = conformal_threshold(nominal, args.false_alarm_rate).value
+        (val, val_frames), (test, test_frames) = splits["val"], splits["test"]
+        val_scores, test_scores = (combined_score({k: scores[k] for k in members}) for scores in (val, test))
+        max_f1 = max_f1_threshold(val_frames.anomaly, val_scores).value
+        by_type = per_type_metrics(test_frames.anomaly, test_frames.anomaly_type, test_scores, threshold,
+                                   test_frames.type_name)
+        results[variant] = {
+            "conformal_threshold": threshold, "max_f1_threshold": max_f1,
+            "frames_at_max_f1": frame_metrics(test_frames.anomaly, test_scores, max_f1),
+            "frames": frame_metrics(test_frames.anomaly, test_scores, threshold),
+            "rollouts": rollout_metrics(test_frames.episode_index, test_frames.anomaly, test_scores, threshold, n, m),
+            "nominal_rollouts": rollout_metrics(calibration_episodes, None, nominal, threshold, n, m),
+            "by_type": {t: {k: v.get(k) for k in ("auroc_vs_nominal", "recall")}
+                        for t, v in by_type.items() if t != "none"}}
+    emit({"detector": str(args.detector_path), "test": str(args.test_root), "member": name,
+          "member_normalizer": normalizer, "n_calibration_frames": int(len(raw)),
+          "false_alarm_rate": args.false_alarm_rate, "results": results}, args.output)
+
+
+if __name__ == "__main__":
+    main()
