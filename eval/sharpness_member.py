@@ -48,6 +48,9 @@ def main() -> None:
     parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
     parser.add_argument("--camera", default="observation.images.wrist")
     parser.add_argument("--false_alarm_rate", type=float, default=0.01)
+    parser.add_argument("--member_false_alarm_rates", type=float, nargs="+", default=[0.01, 0.001],
+                        help="the member's unit is its conformal quantile at each of these rates in turn "
+                             "(safety-train-detector --sharpness.false_alarm_rate)")
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -61,21 +64,23 @@ def main() -> None:
     calibration_frames = load_frames("local/calibration", args.rollouts_root, args.camera, episodes=episodes,
                                      progress=False).frames
     raw = sharpness.score(calibration_frames)
-    normalizer = conformal_threshold(raw, args.false_alarm_rate).value
     name = sharpness_member_name(args.camera)
-    with_member = {**calibration, name: raw / normalizer}
-    splits = {}
+    splits, raw_member = {}, {}
     for split, root in (("val", args.val_root), ("test", args.test_root)):
-        scores, labelled = labelled_scores(det, root)
-        scores[name] = sharpness.score(load_frames("local/labelled", root, args.camera, progress=False).frames) / normalizer
-        splits[split] = (scores, labelled)
+        splits[split] = labelled_scores(det, root)
+        raw_member[split] = sharpness.score(load_frames("local/labelled", root, args.camera, progress=False).frames)
+    normalizers = {rate: conformal_threshold(raw, rate).value for rate in args.member_false_alarm_rates}
+    variants = {"without": ({}, calibration)}
+    variants.update({f"with_sharpness_at_{rate}": ({name: unit}, {**calibration, name: raw / unit})
+                     for rate, unit in normalizers.items()})
     n, m = det.debounce_n, det.debounce_m
     results = {}
-    for variant, members in (("without", calibration), ("with_sharpness", with_member)):
+    for variant, (unit, members) in variants.items():
         nominal = combined_score(members)
         threshold = conformal_threshold(nominal, args.false_alarm_rate).value
         (val, val_frames), (test, test_frames) = splits["val"], splits["test"]
-        val_scores, test_scores = (combined_score({k: scores[k] for k in members}) for scores in (val, test))
+        val_scores, test_scores = (combined_score({**scores, **{k: raw_member[split] / u for k, u in unit.items()}})
+                                   for split, scores in (("val", val), ("test", test)))
         max_f1 = max_f1_threshold(val_frames.anomaly, val_scores).value
         by_type = per_type_metrics(test_frames.anomaly, test_frames.anomaly_type, test_scores, threshold,
                                    test_frames.type_name)
@@ -88,7 +93,8 @@ def main() -> None:
             "by_type": {t: {k: v.get(k) for k in ("auroc_vs_nominal", "recall")}
                         for t, v in by_type.items() if t != "none"}}
     emit({"detector": str(args.detector_path), "test": str(args.test_root), "member": name,
-          "member_normalizer": normalizer, "n_calibration_frames": int(len(raw)),
+          "member_normalizers": normalizers, "n_calibration_frames": int(len(raw)),
+          "member_calibration_max": float(raw.max()),
           "false_alarm_rate": args.false_alarm_rate, "results": results}, args.output)
 
 

@@ -121,6 +121,12 @@ class SharpnessConfig:
     # frame's fine detail falls below the nominal frames' (`SharpnessDetector`), which catches the blur
     # DINO's augmentations train the frame members to ignore. None: no sharpness member.
     camera_key: str | None = None
+    # The member's own per-frame false-alarm rate, whose conformal quantile is its unit in the combination.
+    # Blurred frames lie far above every nominal one, so a small share of the false alarms suffices; at
+    # the other members' 1 % its nominal tail raised the combined threshold and cost them recall (ACT's
+    # build: rollout TPR 0.844 at TNR 0.917 against 0.875 at 0.938 at 0.1 %). Needs >= 999 calibration
+    # frames at 0.001.
+    false_alarm_rate: float = 0.001
 
 
 @dataclass
@@ -561,7 +567,8 @@ def train_sharpness_member(cfg: TrainDetectorConfig, camera: AnomalyDetector, ca
                                 debounce_m=cfg.threshold.debounce_m)
     scores = {split: None if sets[split] is None or len(sets[split]) == 0 else det.score(sets[split].frames)
               for split in ("calibration", "val_fit", "val_test")}
-    evaluation = evaluate_scores(det, scores, cfg.threshold, sets["calibration"], sets["val_fit"], sets["val_test"])
+    own_rate = replace(cfg.threshold, false_alarm_rate=cfg.sharpness.false_alarm_rate)
+    evaluation = evaluate_scores(det, scores, own_rate, sets["calibration"], sets["val_fit"], sets["val_test"])
     report = {key: camera_report[key] for key in ("splits", "test_source", "val_test", "camera_key", "frame_hw",
                                                   "roi", "frame_sets")}
     report.update(metrics=evaluation["metrics"], scores=evaluation["scores"],

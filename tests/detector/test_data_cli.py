@@ -160,7 +160,7 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
         f"--camera_keys=[{wrist},{scene}]", f"--camera_rois={{{scene}: [0.5, 0, 1, 1]}}",
         f"--sparse_scaling_cameras=[{wrist}]", f"--motion.camera_key={wrist}", "--motion.lag=2",
-        f"--sharpness.camera_key={wrist}", f"--release.camera_key={wrist}", "--release.gripper_action_index=6", "--release.false_alarm_rate=0.5",
+        f"--sharpness.camera_key={wrist}", "--sharpness.false_alarm_rate=0.1", f"--release.camera_key={wrist}", "--release.gripper_action_index=6", "--release.false_alarm_rate=0.5",
         "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
         "--threshold.false_alarm_rate=0.25", "--threshold.start_false_alarm_rate=0.5", "--progress=false",
@@ -193,6 +193,9 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     for key, member in members.items():
         assert det.normalizers[key] == pytest.approx(member["metrics"]["candidates"]["conformal"]["value"])
         assert member["splits"] == report["splits"]
+    # The sharpness member's unit is its conformal quantile at its own false-alarm rate.
+    assert members[wrist_sharpness]["metrics"]["candidates"]["conformal"]["params"]["false_alarm_rate"] == 0.1
+    assert members[wrist]["metrics"]["candidates"]["conformal"]["params"]["false_alarm_rate"] == 0.25
     assert det.threshold == pytest.approx(report["metrics"]["threshold"]["value"])
     # The start level is a quantile of the combined score over the calibration episodes' first frames only.
     start = report["metrics"]["candidates"]["start"]
