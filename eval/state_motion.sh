@@ -3,6 +3,7 @@
 # robot state (--motion.state_key), trained alike on the same splits, each evaluated with the layer on the
 # same seed sets, paired episode by episode.
 #   bash eval/state_motion.sh act|octo
+#   VARIANTS="preset state_sharpness" bash eval/state_motion.sh octo   # state + a sharpness member
 # after `bash eval/record_datasets.sh`. Trains the policy when its checkpoint is missing; every step is
 # skipped when its output exists, so a rerun resumes. Then:
 #   uv run python eval/pooled_table.py outputs/safety_eval_POLICY/state --baseline outputs/safety_eval_POLICY/preset
@@ -21,7 +22,13 @@ case $POLICY in
 esac
 OUT=${OUT:-outputs/safety_eval_$POLICY}
 SEEDS=${SEEDS:-200000 300000 400000}
+VARIANTS=${VARIANTS:-preset state}
 STATE_ARGS=(--motion.state_key=observation.state --motion.state_indices='[0,1,2,6]' --motion.state_weight=4)
+declare -A VARIANT_ARGS=([preset]="" [state]="${STATE_ARGS[*]}"
+                         [state_sharpness]="${STATE_ARGS[*]} --sharpness.camera_key=observation.images.wrist")
+for variant in $VARIANTS; do
+    [[ -v "VARIANT_ARGS[$variant]" ]] || { echo "unknown variant $variant: ${!VARIANT_ARGS[*]}" >&2; exit 2; }
+done
 mkdir -p "$OUT"
 if [[ ! -d "$CKPT" ]]; then
     uv run lerobot-train --config_path="configs/policy/$POLICY-cpu-small.yaml" > "$OUT/train.log" 2>&1
@@ -48,8 +55,10 @@ train() {  # DETECTOR_DIR [extra flags]
         --test.repo_id=local/bowl_expert_paper_test --test.root=datasets/bowl_expert_paper_test \
         --progress=false --output_dir="$dir" > "$dir.log" 2>&1
 }
-train "outputs/detector_${POLICY}_preset" &
-train "outputs/detector_${POLICY}_state" "${STATE_ARGS[@]}"
+for variant in $VARIANTS; do  # side by side; no variant's flags hold spaces or quotes
+    read -ra flags <<< "${VARIANT_ARGS[$variant]}"
+    train "outputs/detector_${POLICY}_$variant" "${flags[@]}" &
+done
 wait
 
 run() {  # DIR [safety-eval flags...]
@@ -61,7 +70,7 @@ run() {  # DIR [safety-eval flags...]
 }
 with_layer() {  # CONDITION: the two detectors side by side on every seed set
     for seed in $SEEDS; do
-        for variant in preset state; do
+        for variant in $VARIANTS; do
             layer=(--seed="$seed" --safety=true --detector.path="outputs/detector_${POLICY}_$variant"
                    --detector.threshold=conformal --success_model.path="$OUT/success_model" "${LAYER_ARGS[@]}")
             [[ $1 == paper_with ]] && layer+=(--anomalies=paper)
@@ -75,7 +84,7 @@ for seed in $SEEDS; do  # without the layer: shared by both
     run "$OUT/without/seed_$seed/nominal" --seed="$seed" --safety=false &
     run "$OUT/without/seed_$seed/paper_without" --seed="$seed" --safety=false --anomalies=paper
     wait
-    for variant in preset state; do  # pooled_table.py reads all four conditions from one folder
+    for variant in $VARIANTS; do  # pooled_table.py reads all four conditions from one folder
         for cond in nominal paper_without; do
             ln -sfn "$(realpath "$OUT/without/seed_$seed/$cond")" "$OUT/$variant/seed_$seed/$cond"
         done
