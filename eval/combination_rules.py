@@ -18,13 +18,11 @@ trainer's report gives it), and AUROC and recall per anomaly type:
 - `sum_normalized`: the sum of the normalised scores.
 """
 
-import argparse
-from pathlib import Path
 
 import numpy as np
 import torch
 from emit import emit
-from member_scores import detector_and_calibration, labelled_scores
+from member_scores import detector_and_calibration, labelled_scores, rescoring_parser
 
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
 from safety_layer.detector.multi import combined_score, conformal_p_values
@@ -46,14 +44,7 @@ RULES = ("max_normalized", "min_p", "sum_normalized")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--detector_path", type=Path, required=True)
-    parser.add_argument("--rollouts_root", type=Path, required=True,
-                        help="the dataset the detector's calibration episodes come from (its --rollouts.root)")
-    parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
-    parser.add_argument("--false_alarm_rate", type=float, default=0.01)
-    parser.add_argument("--output", type=Path, default=None)
-    args = parser.parse_args()
+    args = rescoring_parser(__doc__, val=False).parse_args()
     torch.set_num_threads(1)
     det, calibration, calibration_episodes = detector_and_calibration(args.detector_path, args.rollouts_root,
                                                                       "nothing to combine")

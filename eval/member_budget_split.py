@@ -10,14 +10,12 @@ quantile level instead (each of `--levels`, every combination), the combined thr
 validation episodes is reported on the test episodes beside the shipped one, with recall per type.
 """
 
-import argparse
 import itertools
-from pathlib import Path
 
 import numpy as np
 import torch
 from emit import emit
-from member_scores import detector_and_calibration, labelled_scores
+from member_scores import detector_and_calibration, labelled_scores, rescoring_parser
 
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics
 
@@ -28,15 +26,8 @@ def combine(scores: dict[str, np.ndarray], calibration: dict[str, np.ndarray], l
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--detector_path", type=Path, required=True)
-    parser.add_argument("--rollouts_root", type=Path, required=True,
-                        help="the dataset the detector's calibration episodes come from (its --rollouts.root)")
-    parser.add_argument("--val_root", type=Path, default=Path("datasets/bowl_expert_paper_val"))
-    parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
+    parser = rescoring_parser(__doc__, val=True)
     parser.add_argument("--levels", type=float, nargs="+", default=[0.002, 0.005, 0.01, 0.02, 0.05])
-    parser.add_argument("--false_alarm_rate", type=float, default=0.01)
-    parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     det, calibration, _ = detector_and_calibration(args.detector_path, args.rollouts_root, "no budget to share")

@@ -2,6 +2,7 @@
 held-out nominal calibration episodes (named in its report), and labelled datasets, all scored through
 the same `score_views` the safety layer calls, each member separately."""
 
+import argparse
 import json
 from pathlib import Path
 
@@ -10,6 +11,22 @@ import numpy as np
 from safety_layer import load_detector
 from safety_layer.detector.data import FrameSet, load_frames
 from safety_layer.detector.multi import MultiCameraDetector, score_episodes
+
+
+def rescoring_parser(doc: str, *, val: bool) -> argparse.ArgumentParser:
+    """The arguments every rescoring script takes: the detector, the rollouts it was trained with, the
+    labelled test set (and, with `val`, the validation set), its false-alarm rate and the output file."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--detector_path", type=Path, required=True)
+    parser.add_argument("--rollouts_root", type=Path, required=True,
+                        help="the rollouts the detector was trained with (its --rollouts.root), which hold its "
+                             "calibration episodes")
+    if val:
+        parser.add_argument("--val_root", type=Path, default=Path("datasets/bowl_expert_paper_val"))
+    parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
+    parser.add_argument("--false_alarm_rate", type=float, default=0.01)
+    parser.add_argument("--output", type=Path, default=None)
+    return parser
 
 
 def detector_and_calibration(detector_path: Path, rollouts_root: Path, purpose: str

@@ -4,7 +4,8 @@
         --rollouts_root=outputs/safety_eval_act/nominal_rollouts --output=OUT.json
 
 Fits `SharpnessDetector` on the detector's bank frames of `--camera` (every frame of `--dataset_root`, and
-the successful rollouts that its report does not name as calibration episodes), then calibrates it and
+the successful rollouts that its report does not name as calibration episodes), or takes the detector's own
+sharpness member if it was trained with one (then "without" leaves it out), then calibrates it and
 the combination as `safety-train-detector --sharpness.camera_key=CAMERA` does: the member's unit is its
 conformal quantile on the calibration frames, the combined threshold the conformal quantile of the
 combined calibration scores, and the max-F1 threshold is fit on `--val_root`. Every member is scored
@@ -13,14 +14,13 @@ F1 at the max-F1 threshold, precision / recall / F1 at the conformal one, rollou
 episodes and TNR on the calibration episodes, and recall per anomaly type.
 """
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 import torch
 from emit import emit
-from member_scores import detector_and_calibration, labelled_scores
+from member_scores import detector_and_calibration, labelled_scores, rescoring_parser
 
 from safety_layer.detector.data import load_frames
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
@@ -39,32 +39,29 @@ def bank_frames(detector_path: Path, dataset_root: Path, rollouts_root: Path, ca
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--detector_path", type=Path, required=True)
-    parser.add_argument("--rollouts_root", type=Path, required=True,
-                        help="the rollouts the detector was trained with (its --rollouts.root)")
+    parser = rescoring_parser(__doc__, val=True)
     parser.add_argument("--dataset_root", type=Path, default=Path("datasets/bowl_expert"))
-    parser.add_argument("--val_root", type=Path, default=Path("datasets/bowl_expert_paper_val"))
-    parser.add_argument("--test_root", type=Path, default=Path("datasets/bowl_expert_paper_test"))
     parser.add_argument("--camera", default="observation.images.wrist")
-    parser.add_argument("--false_alarm_rate", type=float, default=0.01)
     parser.add_argument("--member_false_alarm_rates", type=float, nargs="+", default=[0.01, 0.001],
                         help="the member's unit is its conformal quantile at each of these rates in turn "
                              "(safety-train-detector --sharpness.false_alarm_rate)")
-    parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     det, calibration, calibration_episodes = detector_and_calibration(args.detector_path, args.rollouts_root,
                                                                       "no combination to add a member to")
-    member = det.members[args.camera]
-    sharpness = SharpnessDetector.fit(bank_frames(args.detector_path, args.dataset_root, args.rollouts_root,
-                                                  args.camera),
-                                      camera_key=args.camera, frame_hw=member.frame_hw, roi=member.roi)
+    name = sharpness_member_name(args.camera)
+    if name in det.members:  # trained with --sharpness.camera_key: "without" leaves its own member out
+        sharpness = det.members.pop(name)
+        calibration.pop(name)
+    else:
+        member = det.members[args.camera]
+        sharpness = SharpnessDetector.fit(bank_frames(args.detector_path, args.dataset_root, args.rollouts_root,
+                                                      args.camera),
+                                          camera_key=args.camera, frame_hw=member.frame_hw, roi=member.roi)
     episodes = sorted(set(calibration_episodes.tolist()))
     calibration_frames = load_frames("local/calibration", args.rollouts_root, args.camera, episodes=episodes,
                                      progress=False).frames
     raw = sharpness.score(calibration_frames)
-    name = sharpness_member_name(args.camera)
     splits, raw_member = {}, {}
     for split, root in (("val", args.val_root), ("test", args.test_root)):
         splits[split] = labelled_scores(det, root)
