@@ -5,6 +5,7 @@ code hard-coded a threshold far from the checkpoint and bank it had been calibra
 """
 
 import json
+from abc import ABC, abstractmethod
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +57,7 @@ class _FeaturePass(torch.nn.Module):
         return self.trunk.features(x)
 
 
-class DetectorMember:
+class DetectorMember(ABC):
     """What every member of a detector shares, whatever its scores describe: a threshold with the
     operating points stored beside it, a debounce window, and the views interface the safety layer calls.
     Subclasses set `kind` and `camera_key` and implement `score(frames)`."""
@@ -68,8 +69,9 @@ class DetectorMember:
     debounce_n: int
     debounce_m: int
 
+    @abstractmethod
     def score(self, frames: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """Anomaly scores, float32 (B,), of uint8 (B, H, W, 3) frames: higher is more anomalous."""
 
     def is_anomalous(self, frames: np.ndarray) -> np.ndarray:
         """Per-frame decisions (no debounce), bool (B,)."""
@@ -110,10 +112,10 @@ class DetectorMember:
         """A fresh N-of-M debouncer with the window this detector was calibrated with."""
         return NofMDebounce(self.debounce_n, self.debounce_m)
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 - a no-op default that stateful members override
         """Starts a new episode. A frame detector keeps no state; a temporal one forgets its history."""
 
-    def observe(self, views: dict[str, np.ndarray]) -> None:
+    def observe(self, views: dict[str, np.ndarray]) -> None:  # noqa: B027 - as reset
         """Takes in frames that are not scored (the safety layer's skipped frames); a no-op here."""
 
 
