@@ -18,7 +18,6 @@ trainer's report gives it), and AUROC and recall per anomaly type:
 - `sum_normalized`: the sum of the normalised scores.
 """
 
-
 import numpy as np
 import torch
 from emit import emit

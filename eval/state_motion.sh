@@ -6,7 +6,7 @@
 #   VARIANTS="preset state_sharpness" bash eval/state_motion.sh octo   # state + a sharpness member
 # after `bash eval/record_datasets.sh`. Trains the policy when its checkpoint is missing; every step is
 # skipped when its output exists, so a rerun resumes. Then:
-#   uv run python eval/pooled_table.py outputs/safety_eval_POLICY/state --baseline outputs/safety_eval_POLICY/preset
+#   uv run python eval/pooled_table.py outputs/safety_eval_POLICY/VARIANT --baseline outputs/safety_eval_POLICY/preset
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
@@ -68,7 +68,7 @@ run() {  # DIR [safety-eval flags...]
     uv run safety-eval --policy.path="$CKPT" --env.type=bowl "${ENV_ARGS[@]}" --eval.n_episodes=50 \
         --output_dir="$dir" "$@" > "$dir.log" 2>&1
 }
-with_layer() {  # CONDITION: the two detectors side by side on every seed set
+with_layer() {  # CONDITION: the variants' detectors side by side on every seed set
     for seed in $SEEDS; do
         for variant in $VARIANTS; do
             layer=(--seed="$seed" --safety=true --detector.path="outputs/detector_${POLICY}_$variant"
