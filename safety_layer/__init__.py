@@ -1,4 +1,26 @@
-from safety_layer.detector import AnomalyDetector, MultiCameraDetector, load_detector  # noqa: F401
-from safety_layer.gripper import GripperMajorityFilter  # noqa: F401
-from safety_layer.layer import SafetyLayer, SafetyLayerConfig, SafetyMonitor  # noqa: F401
-from safety_layer.recovery import RecoveryLadder, SuccessModel  # noqa: F401
+"""Safety layer for learned robot policies: anomaly detector, gripper filter, recovery ladder.
+
+The public names load on first use (PEP 562), so a process that needs one part, such as the detector
+worker, does not import them all.
+"""
+
+import importlib
+
+_PUBLIC = {
+    "AnomalyDetector": "safety_layer.detector",
+    "MultiCameraDetector": "safety_layer.detector",
+    "load_detector": "safety_layer.detector",
+    "GripperMajorityFilter": "safety_layer.gripper",
+    "SafetyLayer": "safety_layer.layer",
+    "SafetyLayerConfig": "safety_layer.layer",
+    "SafetyMonitor": "safety_layer.layer",
+    "RecoveryLadder": "safety_layer.recovery",
+    "SuccessModel": "safety_layer.recovery",
+}
+__all__ = list(_PUBLIC)
+
+
+def __getattr__(name: str):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'safety_layer' has no attribute {name!r}")
+    return getattr(importlib.import_module(_PUBLIC[name]), name)
