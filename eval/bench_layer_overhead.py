@@ -2,12 +2,13 @@
 
     uv run python eval/bench_layer_overhead.py --policy_path=CKPT --detector_path=DET --success_model_path=SM
 
-Three copies of the policy see the same observations of nominal bowl episodes: one bare, one inside a
-SafetyLayer that scores the frame concurrently with the policy, one inside a layer that scores first.
-Each step times the three calls one after another (same frame, same machine load), and the env
-advances with the concurrent layer's action. Reports mean and median times in ms and the mean added
-time as a ratio to the bare policy's mean step, the issue's overhead measure. Torch uses one thread
-per caller.
+Four copies of the policy see the same observations of nominal bowl episodes: one bare, one inside a
+SafetyLayer that scores the frame on a thread of this process concurrently with the policy, one in a
+layer that does the same with the detector in its own process (`DetectorProcess`, safety-eval's
+default), one in a layer that scores first. Each step times the four calls one after another (same
+frame, same machine load), and the env advances with the first layer's action. Reports mean and
+median times in ms and the mean added time as a ratio to the bare policy's mean step, the issue's
+overhead measure. Torch uses one thread per caller.
 """
 
 import argparse
@@ -24,6 +25,7 @@ from lerobot_env_bowl.record import PolicyActor
 
 from safety_layer import SafetyLayer, SuccessModel, load_detector
 from safety_layer.cli.eval import resolve_preset
+from safety_layer.detector.worker import DetectorProcess
 
 EPISODE_STEPS = BowlEnvConfig().episode_length  # a bare BowlEnv has no TimeLimit
 
@@ -43,17 +45,21 @@ def main() -> None:
     bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
     success_model = SuccessModel.load(args.success_model_path)
     layers = {}
-    for concurrent in (True, False):
+    for name, concurrent in (("layer_concurrent", True), ("layer_concurrent_process", True),
+                             ("layer_sequential", False)):
         # One detector per layer: a temporal member keeps the history of the frames its layer saw.
-        detector = load_detector(args.detector_path)
-        detector.use_threshold(args.threshold)
+        if name == "layer_concurrent_process":
+            detector = DetectorProcess(args.detector_path, args.threshold)
+        else:
+            detector = load_detector(args.detector_path)
+            detector.use_threshold(args.threshold)
         layer_cfg = resolve_preset("bowl")
         layer_cfg.concurrent_detection = concurrent
         layer_cfg.detection_stride = args.detection_stride
-        layers[concurrent] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post, layer_cfg, detector,
-                                             success_model)
+        layers[name] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post, layer_cfg, detector,
+                                         success_model)
     env = BowlEnv(target_colour=args.target_colour)
-    times: dict[str, list[float]] = {"policy": [], "layer_sequential": [], "layer_concurrent": []}
+    times: dict[str, list[float]] = {"policy": [], **{name: [] for name in layers}}
     seed, episode_steps, obs = 0, 0, None
 
     def new_episode():
@@ -71,13 +77,13 @@ def main() -> None:
             start = time.perf_counter()
             bare.post(bare.policy.select_action(bare.pre(batched)))
             step["policy"] = time.perf_counter() - start
-            start = time.perf_counter()
-            layers[False].select_action(batched)
-            step["layer_sequential"] = time.perf_counter() - start
-            start = time.perf_counter()
-            action = layers[True].select_action(batched)
-            step["layer_concurrent"] = time.perf_counter() - start
-        # Only steps on which both layers let the policy act compare like with like.
+            for name, layer in layers.items():
+                start = time.perf_counter()
+                layer_action = layer.select_action(batched)
+                step[name] = time.perf_counter() - start
+                if name == "layer_concurrent":
+                    action = layer_action
+        # Only steps on which every layer lets the policy act compare like with like.
         if all(layer.records[-1].policy_action is not None for layer in layers.values()):
             for name, seconds in step.items():
                 times[name].append(seconds)
@@ -88,6 +94,8 @@ def main() -> None:
             new_episode()
     for layer in layers.values():
         layer.close()
+        if isinstance(layer.monitor.detector, DetectorProcess):
+            layer.monitor.detector.close()
     env.close()
     # Means are the per-step cost of a policy that plans a chunk every few steps (ACT); medians as well.
     means = {name: 1e3 * float(np.mean(values[5:])) for name, values in times.items()}
@@ -96,8 +104,7 @@ def main() -> None:
         "policy": args.policy_path, "detector": args.detector_path, "steps": args.steps, "episodes": seed + 1,
         "detection_stride": args.detection_stride,
         "mean_ms": means, "median_ms": medians,
-        "ratio_concurrent": (means["layer_concurrent"] - means["policy"]) / means["policy"],
-        "ratio_sequential": (means["layer_sequential"] - means["policy"]) / means["policy"],
+        **{"ratio_" + name.removeprefix("layer_"): (means[name] - means["policy"]) / means["policy"] for name in layers},
     }
     emit(result, args.output)
 

@@ -62,6 +62,9 @@ class DetectorArtifact(ArtifactPath):
     # An operating point stored with the detector ("conformal", "conformal_rollout", "max_f1") or a
     # score; None = its default.
     threshold: str | None = None
+    # Score in a worker process (`DetectorProcess`), so scoring and the policy do not take turns at
+    # Python's GIL; false scores on a thread of this process.
+    process: bool = True
 
 
 @dataclass
@@ -392,12 +395,16 @@ def load_safety_artifacts(cfg: SafetyEvalPipelineConfig, layer_cfg: SafetyLayerC
         return None, None
     if detector is None:
         from safety_layer.detector import load_detector
+        from safety_layer.detector.worker import DetectorProcess
 
         if cfg.detector.path is None:
             raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
-        detector = load_detector(cfg.detector.path)
-        if cfg.detector.threshold is not None:
-            detector.use_threshold(cfg.detector.threshold)
+        if cfg.detector.process:
+            detector = DetectorProcess(cfg.detector.path, cfg.detector.threshold)
+        else:
+            detector = load_detector(cfg.detector.path)
+            if cfg.detector.threshold is not None:
+                detector.use_threshold(cfg.detector.threshold)
     if cfg.success_model.path is not None:
         return detector, SuccessModel.load(cfg.success_model.path)
     if layer_cfg.recovery.max_resets > 0:
@@ -420,6 +427,7 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
                         "eval.batch_size=%d is ignored", cfg.eval.batch_size)
     set_seed(cfg.seed)
     layer_cfg = layer_config(cfg)
+    owns_detector = detector is None
     detector, success_model = load_safety_artifacts(cfg, layer_cfg, detector)
     envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)
     env = next(iter(next(iter(envs.values())).values()))
@@ -460,6 +468,8 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
         episodes.append({"episode_ix": ep, **metrics})
     eval_s = time.perf_counter() - start
     layer.close()
+    if owns_detector and hasattr(detector, "close"):  # a DetectorProcess's worker
+        detector.close()
     close_envs(envs)
 
     n = len(episodes)

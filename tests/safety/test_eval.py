@@ -276,6 +276,29 @@ def test_eval_loads_a_real_anomaly_detector_from_detector_path(monkeypatch, tmp_
     assert info["safety"]["false_alarm_frames"]["k"] == 0
 
 
+def test_a_detector_process_whose_worker_died_holds_the_arm_still(tmp_path):
+    """safety-eval scores in a worker process by default: losing the worker is a detector failure."""
+    from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
+
+    from safety_layer.detector.worker import DetectorProcess
+    from safety_layer.layer import SafetyLayer, SafetyLayerConfig
+    from safety_layer.recovery.ladder import RecoveryConfig
+
+    reach_detector("wrist", reach_frames("wrist", 30)).save_pretrained(tmp_path / "det")
+    with DetectorProcess(tmp_path / "det") as detector:
+        config = SafetyLayerConfig(layout=LAYOUT, frame_shape=[16, 16, 3], recovery=RecoveryConfig(max_resets=0))
+        layer = SafetyLayer.build(make_policy(), *make_processors(), config, detector)
+        obs = lerobot_obs(ReachEnv().reset(seed=0)[0])
+        layer.reset()
+        layer.select_action(obs)
+        assert not layer.records[-1].fail_safe and layer.records[-1].policy_action is not None
+        detector._process.kill()
+        action = layer.select_action(obs)
+        assert "detector raised DetectorProcessError: the detector process" in layer.records[-1].fail_safe
+        assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
+        layer.close()
+
+
 def test_eval_loads_a_multi_camera_detector_and_logs_each_cameras_score(monkeypatch, tmp_path):
     from safety_layer.detector import MultiCameraDetector
 

@@ -1,0 +1,310 @@
+"""A detector that scores in its own process, so scoring and the policy do not share Python's GIL.
+
+The safety layer scores a frame on its thread while the policy computes its action on another
+(`SafetyLayerConfig.concurrent_detection`). Torch releases the GIL inside its kernels, but a policy of
+many small ops (a transformer with a diffusion head) and a detector of several members both spend much
+of a step in Python between kernels, and two threads of one process take turns there: on two cores the
+policy measured 32 ms alone and 48 ms beside the detector. In its own process the detector runs on the
+other core, and the layer's thread waits on a pipe, which releases the GIL.
+
+`DetectorProcess` is a drop-in `AnomalyScorer`: the layer calls it as it calls the detector itself. An
+error the detector raises in the worker is raised again in the caller, so the layer holds still as for
+any detector error; so it does when the worker died or does not answer within `timeout_s`, after which
+every call fails (`DetectorProcessError`).
+"""
+
+import builtins
+import contextlib
+import fcntl
+import json
+import os
+import pickle
+import select
+import signal
+import struct
+import subprocess
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from safety_layer.detector.debounce import NofMDebounce
+
+
+class DetectorProcessError(RuntimeError):
+    """The worker raised, died or did not answer; the message says which."""
+
+
+# Each message on a pipe: its length, then its pickle. Both ends are this module, parent and its own child.
+_LENGTH = struct.Struct("!Q")
+
+
+def _wait(fd: int, writable: bool, deadline: float | None) -> None:
+    if deadline is None:
+        return
+    remaining = max(0.0, deadline - time.monotonic())
+    ready = select.select([], [fd], [], remaining) if writable else select.select([fd], [], [], remaining)
+    if not any(ready):
+        raise TimeoutError
+
+
+def _widen(fd: int) -> None:
+    """Gives a pipe room for a few camera frames, so sending them does not wait for the worker to read."""
+    with contextlib.suppress(OSError):  # above this system's pipe-max-size: the default works, only slower
+        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, 1 << 20)
+
+
+def _send(fd: int, message, deadline: float | None = None) -> None:
+    """Writes one message; with a deadline, `fd` is non-blocking, so a worker that stopped reading cannot
+    stall the caller on a full pipe (frames are larger than a pipe's buffer)."""
+    payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    data = memoryview(_LENGTH.pack(len(payload)) + payload)
+    while data:
+        _wait(fd, True, deadline)
+        try:
+            data = data[os.write(fd, data):]
+        except BlockingIOError:
+            continue
+
+
+def _read_exactly(fd: int, n: int, deadline: float | None) -> bytes:
+    chunks = []
+    while n:
+        _wait(fd, False, deadline)
+        chunk = os.read(fd, min(n, 1 << 20))
+        if not chunk:
+            raise EOFError
+        chunks.append(chunk)
+        n -= len(chunk)
+    return b"".join(chunks)
+
+
+def _receive(fd: int, deadline: float | None = None):
+    """Reads one message; EOFError when the other end closed, TimeoutError past the deadline."""
+    (length,) = _LENGTH.unpack(_read_exactly(fd, _LENGTH.size, deadline))
+    return pickle.loads(_read_exactly(fd, length, deadline))
+
+
+def _describe(detector) -> dict:
+    """What the layer reads off a detector without scoring: cheap, fixed until `use_threshold`."""
+    return {"camera_keys": tuple(detector.camera_keys), "state_keys": tuple(getattr(detector, "state_keys", ())),
+            "threshold": float(detector.threshold), "threshold_info": dict(getattr(detector, "threshold_info", {})),
+            "start_threshold": getattr(detector, "start_threshold", None),
+            "has_release_check": bool(getattr(detector, "has_release_check", False)),
+            "debounce": (detector.debounce_n, detector.debounce_m)}
+
+
+def _serve(requests: int, replies: int, directory: str, threshold: str | float | None, torch_threads: int) -> None:
+    """The worker's loop: load the detector, answer one call at a time, in order, until the parent closes."""
+    import torch
+
+    from safety_layer.detector.multi import load_detector
+
+    torch.set_num_threads(torch_threads)
+    try:
+        detector = load_detector(directory)
+        if threshold is not None:
+            detector.use_threshold(threshold)
+        _send(replies, ("ok", _describe(detector)))
+    except BrokenPipeError:  # the parent closed before the load finished
+        return
+    except Exception as error:
+        _send(replies, ("error", type(error).__name__, str(error), traceback.format_exc()))
+        return
+    with torch.inference_mode():
+        while True:
+            try:
+                method, args = _receive(requests)
+            except EOFError:  # the parent closed the pipe or exited
+                return
+            try:
+                result = getattr(detector, method)(*args)
+                reply = ("ok", (result, _describe(detector) if method == "use_threshold" else None))
+            except Exception as error:
+                reply = ("error", type(error).__name__, str(error), traceback.format_exc())
+            _send(replies, reply)
+
+
+def _worker_error(kind: str, message: str, worker_traceback: str) -> Exception:
+    """The worker's exception as the caller would have got it in-process: the same built-in type (a
+    `FileNotFoundError` for a missing detector, a `ValueError` for a bad frame), else a
+    `DetectorProcessError`; the worker's traceback is a note on it."""
+    cls = getattr(builtins, kind, None)
+    error = (cls(message) if isinstance(cls, type) and issubclass(cls, Exception)
+             else DetectorProcessError(f"{kind} in the detector process: {message}"))
+    error.add_note(f"raised in the detector process:\n{worker_traceback}")
+    return error
+
+
+def _worker_env() -> dict[str, str]:
+    """The parent's environment, with this package importable even where the parent put it on sys.path itself."""
+    package_root = str(Path(__file__).resolve().parents[2])
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, "PYTHONPATH": package_root if not path else os.pathsep.join([package_root, path])}
+
+
+class DetectorProcess:
+    """The detector saved in `directory` (any kind `load_detector` reads), at operating point `threshold`
+    (None: its default), scoring in a worker process. The worker starts loading at once, and the first
+    use waits for it (a fresh interpreter imports torch in several seconds, which the caller can spend
+    loading its policy). Call `close` when done (the worker also ends when this process does: its
+    requests pipe closes). `timeout_s` bounds every call, the load included."""
+
+    def __init__(self, directory: str | Path, threshold: str | float | None = None, *, timeout_s: float = 60.0,
+                 torch_threads: int = 1):
+        if not Path(directory).is_dir():  # the loader would say so too, after the worker's imports
+            raise FileNotFoundError(f"no detector directory {directory}: train one with safety-train-detector")
+        self.directory, self.timeout_s = str(directory), float(timeout_s)
+        self._broken: str | None = None
+        self._loaded: dict | None = None  # the worker's `_describe` of its detector, once it has answered
+        self._unread: str | None = None  # a call sent without waiting (`observe`), whose answer comes next
+        # A fresh interpreter running this module, not multiprocessing's fork (the parent's torch threads and
+        # GL contexts would come along) or spawn (which re-imports the caller's main script).
+        request_read, request_write = os.pipe()
+        reply_read, reply_write = os.pipe()
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", __name__, str(request_read), str(reply_write), self.directory,
+             json.dumps(threshold), str(torch_threads)], pass_fds=(request_read, reply_write), env=_worker_env())
+        os.close(request_read)
+        os.close(reply_write)
+        os.set_blocking(request_write, False)
+        _widen(request_write)
+        self._requests, self._replies = request_write, reply_read
+
+    def _ready(self) -> dict:
+        """The worker's description of its detector, waiting for its load if it has not answered yet."""
+        if self._loaded is None:
+            if self._broken is not None:
+                raise DetectorProcessError(self._broken)
+            self._loaded = self._answer("load", time.monotonic() + self.timeout_s)
+        return self._loaded
+
+    @property
+    def camera_keys(self) -> tuple[str, ...]:
+        return self._ready()["camera_keys"]
+
+    @property
+    def state_keys(self) -> tuple[str, ...]:
+        return self._ready()["state_keys"]
+
+    @property
+    def threshold(self) -> float:
+        return self._ready()["threshold"]
+
+    @property
+    def threshold_info(self) -> dict:
+        return self._ready()["threshold_info"]
+
+    @property
+    def start_threshold(self) -> float | None:
+        return self._ready()["start_threshold"]
+
+    @property
+    def has_release_check(self) -> bool:
+        return self._ready()["has_release_check"]
+
+    def make_debouncer(self) -> NofMDebounce:
+        return NofMDebounce(*self._ready()["debounce"])
+
+    def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return self._call("score_views", views)
+
+    def observe(self, views: dict[str, np.ndarray]) -> None:
+        """Sent without waiting for the worker: on a skipped frame the layer needs no answer, and a
+        round trip costs more than a chunked policy's queue pop. An error it raised is raised by the next
+        call, so the next frame, which the lost history would misjudge, is not judged."""
+        self._call("observe", views, wait=False)
+
+    def reset(self) -> None:
+        self._call("reset")
+
+    def release_ratio(self, views: dict[str, np.ndarray]) -> float:
+        return self._call("release_ratio", views)
+
+    def use_threshold(self, method: str | float) -> None:
+        self._call("use_threshold", method)
+
+    def _call(self, method: str, *args, wait: bool = True):
+        self._ready()  # the load's answer comes first on the pipe
+        if self._broken is not None:
+            raise DetectorProcessError(self._broken)
+        deadline = time.monotonic() + self.timeout_s
+        if self._unread is not None:
+            unread, self._unread = self._unread, None
+            try:
+                self._answer(unread, deadline)
+            except DetectorProcessError:
+                raise
+            except Exception as error:
+                raise DetectorProcessError(f"{unread} of the previous frame raised {type(error).__name__}: "
+                                           f"{error}") from error
+        try:
+            _send(self._requests, (method, args), deadline)
+        except TimeoutError:
+            self._fail(self._no_answer(method), kill=True)
+        except OSError:
+            self._fail(f"the detector process ({self.directory}) exited (code {self._process.poll()}) before {method}")
+        if not wait:
+            self._unread = method
+            return None
+        result, description = self._answer(method, deadline)
+        if description is not None:
+            self._loaded = description
+        return result
+
+    def _no_answer(self, method: str) -> str:
+        return f"the detector process ({self.directory}) did not answer {method} within {self.timeout_s:g} s; it was stopped"
+
+    def _answer(self, method: str, deadline: float):
+        try:
+            reply = _receive(self._replies, deadline)
+        except TimeoutError:
+            self._fail(self._no_answer(method), kill=True)
+        except EOFError:
+            self._fail(f"the detector process ({self.directory}) exited (code {self._process.poll()}) "
+                       f"during {method}")
+        if reply[0] == "ok":
+            return reply[1]
+        _, kind, message, worker_traceback = reply
+        if method == "load":
+            self._broken = f"the detector process could not load {self.directory}: {kind}: {message}"
+            self._stop()
+        raise _worker_error(kind, message, worker_traceback)
+
+    def _fail(self, message: str, kill: bool = False):
+        self._broken = message
+        self._stop(kill)
+        raise DetectorProcessError(message)
+
+    def _stop(self, kill: bool = False) -> None:
+        """Closing the request pipe ends the worker's loop; one that does not end (or hangs) is killed."""
+        os.close(self._requests)
+        try:
+            if kill:
+                self._process.kill()
+            self._process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        os.close(self._replies)
+
+    def close(self) -> None:
+        """Ends the worker; later calls fail."""
+        if self._broken is None:
+            self._broken = f"the detector process ({self.directory}) was closed"
+            self._stop()
+
+    def __enter__(self) -> "DetectorProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+if __name__ == "__main__":
+    # Ctrl-C reaches the whole process group: the parent decides, and its exit closes the pipe.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    request_fd, reply_fd, detector_dir, threshold_json, threads = sys.argv[1:]
+    _serve(int(request_fd), int(reply_fd), detector_dir, json.loads(threshold_json), int(threads))

@@ -1,0 +1,123 @@
+"""DetectorProcess: the same scores as the detector in-process, its errors, and a worker that dies or hangs."""
+
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+from detector_kit import make_detector
+
+from safety_layer import MultiCameraDetector, load_detector
+from safety_layer.detector.backbone import build_backbone, feature_dim
+from safety_layer.detector.bank import MemoryBank
+from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.worker import DetectorProcess, DetectorProcessError
+
+WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
+
+
+@pytest.fixture(scope="module")
+def saved_detector(synth_frames, tmp_path_factory):
+    """A wrist frame member and a temporal scene member, so the worker must keep each episode's history."""
+    bank, nominal, _ = synth_frames
+    frame = make_detector(bank, camera_key=WRIST)
+    torch.manual_seed(0)
+    motion = MotionDetector(build_backbone("resnet18", "random", feature_layer="layer2"),
+                            MemoryBank.from_raw_features(torch.zeros(2, feature_dim("resnet18", "layer2"))), lag=2,
+                            arch="resnet18", camera_key=SCENE, frame_hw=bank.shape[1:3], image_size=64)
+    episode = np.zeros(len(bank), int)
+    motion.bank = MemoryBank.from_raw_features(motion.features(lagged_differences(bank, episode, np.arange(len(bank)), 2)))
+    normalizers = {WRIST: float(frame.score(nominal).max()), SCENE + "_motion": 1.0}
+    directory = tmp_path_factory.mktemp("worker") / "det"
+    MultiCameraDetector({WRIST: frame, SCENE + "_motion": motion}, normalizers, threshold=1.0,
+                        threshold_info={"candidates": {"conformal": {"value": 1.0}, "strict": {"value": 0.5}}},
+                        debounce_n=2, debounce_m=3).save_pretrained(directory)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def worker(saved_detector):
+    with DetectorProcess(saved_detector) as process:
+        yield process
+
+
+def test_the_worker_scores_what_the_detector_scores_in_process_history_included(saved_detector, worker, synth_frames):
+    _, nominal, occluded = synth_frames
+    local = load_detector(saved_detector)
+    assert worker.camera_keys == local.camera_keys and worker.threshold == local.threshold
+    assert (worker.make_debouncer().n, worker.make_debouncer().m) == (2, 3)
+    for det in (local, worker):
+        det.reset()
+    frames = np.concatenate([nominal[:4], occluded[:3]])
+    for t, frame in enumerate(frames):
+        views = {WRIST: frame[None], SCENE: frames[max(t - 1, 0)][None]}
+        if t == 2:  # a frame the layer does not score still enters the temporal member's history
+            local.observe(views)
+            worker.observe(views)
+            continue
+        got, expected = worker.score_views(views), local.score_views(views)
+        assert got.keys() == expected.keys()
+        for name in expected:
+            np.testing.assert_allclose(got[name], expected[name], rtol=1e-5)  # float rounding of another process
+        if t == 0:
+            first = got
+    worker.reset()  # a new episode: the worker forgets the last one's frames, as the detector does
+    again = worker.score_views({WRIST: frames[0][None], SCENE: frames[0][None]})
+    np.testing.assert_array_equal(again[SCENE + "_motion"], first[SCENE + "_motion"])
+
+
+def test_a_bad_frame_raises_the_detectors_own_error_and_the_worker_carries_on(worker, synth_frames):
+    worker.reset()
+    _, nominal, _ = synth_frames
+    with pytest.raises(ValueError, match="frames must be shaped"):
+        worker.score_views({WRIST: nominal[0], SCENE: nominal[:1]})
+    with pytest.raises(KeyError, match="no frames of camera"):
+        worker.score_views({WRIST: nominal[:1]})
+    assert np.isfinite(worker.score_views({WRIST: nominal[:1], SCENE: nominal[:1]})[WRIST]).all()
+    # observe does not wait for the worker: its error comes with the next call, which is not judged.
+    assert worker.observe({WRIST: nominal[:1]}) is None
+    with pytest.raises(DetectorProcessError, match="observe of the previous frame raised KeyError"):
+        worker.score_views({WRIST: nominal[:1], SCENE: nominal[:1]})
+    assert np.isfinite(worker.score_views({WRIST: nominal[:1], SCENE: nominal[:1]})[WRIST]).all()
+
+
+def test_use_threshold_switches_the_operating_point_in_the_worker(worker):
+    worker.use_threshold("strict")
+    assert worker.threshold == 0.5
+    with pytest.raises(ValueError, match="stores no 'nope' threshold"):
+        worker.use_threshold("nope")
+    assert worker.threshold == 0.5
+    worker.use_threshold("conformal")
+    assert worker.threshold == 1.0
+
+
+def test_a_directory_without_a_detector_fails_as_the_loader_does(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no detector directory"):
+        DetectorProcess(tmp_path / "missing")
+    not_a_detector = DetectorProcess(tmp_path)  # a directory: the worker's loader judges it
+    with pytest.raises(FileNotFoundError, match=f"{tmp_path} is not a detector directory"):
+        not_a_detector.make_debouncer()
+    with pytest.raises(DetectorProcessError, match="could not load"):
+        not_a_detector.score_views({})
+
+
+def test_a_worker_that_died_or_hangs_fails_this_call_and_every_later_one(saved_detector, synth_frames):
+    _, nominal, _ = synth_frames
+    views = {WRIST: nominal[:1], SCENE: nominal[:1]}
+    died, hung = DetectorProcess(saved_detector), DetectorProcess(saved_detector)  # both load at once
+    died.make_debouncer()  # loaded: it dies mid-episode
+    died._process.kill()
+    with pytest.raises(DetectorProcessError, match="exited"):
+        died.score_views(views)
+    with pytest.raises(DetectorProcessError, match="exited"):
+        died.reset()
+
+    hung.make_debouncer()
+    hung.timeout_s = 1.0
+    os.kill(hung._process.pid, signal.SIGSTOP)
+    with pytest.raises(DetectorProcessError, match="did not answer score_views within 1 s; it was stopped"):
+        hung.score_views(views)
+    assert hung._process.poll() is not None  # stopped, not left behind
+    with pytest.raises(DetectorProcessError, match="did not answer"):
+        hung.score_views(views)
