@@ -4,6 +4,7 @@
 # same seed sets, paired episode by episode.
 #   bash eval/state_motion.sh act|octo
 #   VARIANTS="preset state_sharpness" bash eval/state_motion.sh octo   # state + a sharpness member
+#   DETECTION_STRIDE=2 VARIANTS=state_sharpness bash eval/state_motion.sh octo   # into VARIANT_stride2/
 # after `bash eval/record_datasets.sh`. Trains the policy when its checkpoint is missing; every step is
 # skipped when its output exists, so a rerun resumes. Then:
 #   uv run python eval/pooled_table.py outputs/safety_eval_POLICY/VARIANT --baseline outputs/safety_eval_POLICY/preset
@@ -23,6 +24,8 @@ esac
 OUT=${OUT:-outputs/safety_eval_$POLICY}
 SEEDS=${SEEDS:-200000 300000 400000}
 VARIANTS=${VARIANTS:-preset state}
+DETECTION_STRIDE=${DETECTION_STRIDE:-1}  # the layer's runs of a stride other than 1 go to VARIANT_strideN/
+RUNS_SUFFIX=$([[ $DETECTION_STRIDE == 1 ]] || echo "_stride$DETECTION_STRIDE")
 STATE_ARGS=(--motion.state_key=observation.state --motion.state_indices='[0,1,2,6]' --motion.state_weight=4)
 declare -A VARIANT_ARGS=([preset]="" [state]="${STATE_ARGS[*]}"
                          [state_sharpness]="${STATE_ARGS[*]} --sharpness.camera_key=observation.images.wrist")
@@ -72,9 +75,10 @@ with_layer() {  # CONDITION: the variants' detectors side by side on every seed 
     for seed in $SEEDS; do
         for variant in $VARIANTS; do
             layer=(--seed="$seed" --safety=true --detector.path="outputs/detector_${POLICY}_$variant"
-                   --detector.threshold=conformal --success_model.path="$OUT/success_model" "${LAYER_ARGS[@]}")
+                   --detector.threshold=conformal --success_model.path="$OUT/success_model" "${LAYER_ARGS[@]}"
+                   --detection_stride="$DETECTION_STRIDE")
             [[ $1 == paper_with ]] && layer+=(--anomalies=paper)
-            run "$OUT/$variant/seed_$seed/$1" "${layer[@]}" &
+            run "$OUT/$variant$RUNS_SUFFIX/seed_$seed/$1" "${layer[@]}" &
         done
         wait
     done
@@ -86,7 +90,7 @@ for seed in $SEEDS; do  # without the layer: shared by both
     wait
     for variant in $VARIANTS; do  # pooled_table.py reads all four conditions from one folder
         for cond in nominal paper_without; do
-            ln -sfn "$(realpath "$OUT/without/seed_$seed/$cond")" "$OUT/$variant/seed_$seed/$cond"
+            ln -sfn "$(realpath "$OUT/without/seed_$seed/$cond")" "$OUT/$variant$RUNS_SUFFIX/seed_$seed/$cond"
         done
     done
 done

@@ -2,10 +2,10 @@
 
 The safety layer scores a frame on its thread while the policy computes its action on another
 (`SafetyLayerConfig.concurrent_detection`). Torch releases the GIL inside its kernels, but a policy of
-many small ops (a transformer with a diffusion head) and a detector of several members both spend much
-of a step in Python between kernels, and two threads of one process take turns there: on two cores the
-policy measured 32 ms alone and 48 ms beside the detector. In its own process the detector runs on the
-other core, and the layer's thread waits on a pipe, which releases the GIL.
+many small ops (a transformer with a diffusion head) and a detector of several members both spend part
+of a step in Python between kernels, and two threads of one process take turns there. In its own
+process the detector runs on the other core, and the layer's thread waits on a pipe, which releases the
+GIL (`eval/bench_layer_overhead.py` measures the two side by side).
 
 `DetectorProcess` is a drop-in `AnomalyScorer`: the layer calls it as it calls the detector itself. An
 error the detector raises in the worker is raised again in the caller, so the layer holds still as for
@@ -124,7 +124,10 @@ def _serve(requests: int, replies: int, directory: str, threshold: str | float |
                 reply = ("ok", (result, _describe(detector) if method == "use_threshold" else None))
             except Exception as error:
                 reply = ("error", type(error).__name__, str(error), traceback.format_exc())
-            _send(replies, reply)
+            try:
+                _send(replies, reply)
+            except BrokenPipeError:  # the parent stopped listening (it gave up on this call, or exited)
+                return
 
 
 def _worker_error(kind: str, message: str, worker_traceback: str) -> Exception:
