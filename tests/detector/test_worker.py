@@ -51,7 +51,7 @@ def test_the_worker_scores_what_the_detector_scores_in_process_history_included(
         det.reset()
     frames = np.concatenate([nominal[:4], occluded[:3]])
     for t, frame in enumerate(frames):
-        views = {WRIST: frame[None], SCENE: frames[max(t - 1, 0)][None]}
+        views = {WRIST: frame[None], SCENE: frames[(t + 3) % len(frames)][None]}  # a new scene view each frame
         if t == 2:  # a frame the layer does not score still enters the temporal member's history
             local.observe(views)
             worker.observe(views)
@@ -63,7 +63,7 @@ def test_the_worker_scores_what_the_detector_scores_in_process_history_included(
         if t == 0:
             first = got
     worker.reset()  # a new episode: the worker forgets the last one's frames, as the detector does
-    again = worker.score_views({WRIST: frames[0][None], SCENE: frames[0][None]})
+    again = worker.score_views({WRIST: frames[0][None], SCENE: frames[3][None]})
     np.testing.assert_array_equal(again[SCENE + "_motion"], first[SCENE + "_motion"])
 
 
