@@ -13,6 +13,7 @@ overhead measure. Torch uses one thread per caller.
 
 import argparse
 import copy
+import math
 import time
 from pathlib import Path
 
@@ -60,6 +61,7 @@ def main() -> None:
                                          success_model)
     env = BowlEnv(target_colour=args.target_colour)
     times: dict[str, list[float]] = {"policy": [], **{name: [] for name in layers}}
+    scored = {name: [] for name in layers}  # whether each timed step's frame was scored, not only checked
     seed, episode_steps, obs = 0, 0, None
 
     def new_episode():
@@ -87,6 +89,8 @@ def main() -> None:
         if all(layer.records[-1].policy_action is not None for layer in layers.values()):
             for name, seconds in step.items():
                 times[name].append(seconds)
+            for name, layer in layers.items():
+                scored[name].append(math.isfinite(layer.records[-1].score))
         obs, _, terminated, truncated, _ = env.step(bare.env_post({"action": action})["action"][0].cpu().numpy())
         episode_steps += 1
         if terminated or truncated or episode_steps >= EPISODE_STEPS:
@@ -104,6 +108,8 @@ def main() -> None:
         "policy": args.policy_path, "detector": args.detector_path, "steps": args.steps, "episodes": seed + 1,
         "detection_stride": args.detection_stride,
         "mean_ms": means, "median_ms": medians,
+        # A stride scores fewer frames only while no frame in the debounce window was over the threshold.
+        "scored_fraction": {name: float(np.mean(flags[5:])) for name, flags in scored.items()},
         **{"ratio_" + name.removeprefix("layer_"): (means[name] - means["policy"]) / means["policy"] for name in layers},
     }
     emit(result, args.output)
