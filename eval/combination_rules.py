@@ -15,6 +15,8 @@ trainer's report gives it), and AUROC and recall per anomaly type:
 - `min_p`: the smallest conformal p-value, each member's score ranked among its own calibration scores,
   so every member is in the same units over its whole range, not only at one quantile
   (`safety-train-detector --combination=min_p` ships it);
+- `rank_ratio`: `min_p`'s rank below each member's normalizer (rescaled to [0, 1)), the ratio from it
+  on (`--combination=rank_ratio`, configs/detector/cpu-small.yaml's choice);
 - `sum_normalized`: the sum of the normalised scores.
 """
 
@@ -24,7 +26,7 @@ from emit import emit
 from member_scores import detector_and_calibration, labelled_scores, rescoring_parser
 
 from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollout_metrics
-from safety_layer.detector.multi import combined_score, conformal_p_values
+from safety_layer.detector.multi import combined_score, member_units
 from safety_layer.detector.threshold import conformal_threshold
 
 
@@ -33,13 +35,12 @@ def combine(rule: str, scores: dict[str, np.ndarray], calibration: dict[str, np.
         return combined_score(scores)
     if rule == "sum_normalized":
         return np.stack(list(scores.values())).sum(axis=0)
-    if rule == "min_p":
-        p = np.stack([conformal_p_values(scores[name], calibration[name]) for name in scores])
-        return -np.log10(p.min(axis=0))
+    if rule in ("min_p", "rank_ratio"):  # the scores are already score / normalizer: a unit of 1
+        return combined_score(member_units(scores, rule, dict.fromkeys(scores, 1.0), calibration))
     raise ValueError(f"unknown rule {rule!r}")
 
 
-RULES = ("max_normalized", "min_p", "sum_normalized")
+RULES = ("max_normalized", "min_p", "rank_ratio", "sum_normalized")
 
 
 def main() -> None:

@@ -26,6 +26,12 @@ release:
   open_threshold: 0.5
   frames_before: 2
   false_alarm_rate: 0.05
+# Several members (--camera_keys) are judged together in `rank_ratio` units: below a member's 1 % nominal
+# quantile its score is ranked among its calibration scores, from there on divided by that quantile. Every
+# decision at a threshold >= 1 (the conformal ones the layer uses) is `max_ratio`'s; ranking the nominal
+# bulk raised octo's recommended detector's held-out frame AUROC from 0.944 to 0.961 (README, "Detector").
+# Needs a calibration split (threshold.calibration_fraction > 0).
+combination: rank_ratio
 device: auto
 # One thread: on a shared 2-core machine a second thread oversubscribes the cores (2.7x slower DINO steps).
 num_threads: 1

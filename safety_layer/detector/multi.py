@@ -13,6 +13,10 @@ calibrated on the combined scores of the same held-out nominal episodes. Two way
 - `min_p`: -log10 of a member's conformal p-value, its score ranked among its own scores of the
   held-out nominal frames, so the members agree over their whole range: the largest is the smallest
   p-value. Scores above all of a member's calibration scores share its smallest p-value, 1/(n+1).
+- `rank_ratio`: `min_p`'s rank below the member's normalizer, rescaled to [0, 1), and `max_ratio`'s
+  ratio from the normalizer on. The members agree over their nominal bulk, as with ranks, and scores
+  beyond the calibration range keep their order instead of tying; every threshold >= 1 (the conformal
+  ones) makes the same decisions as `max_ratio`.
 
 A sharpness member (`safety_layer.detector.sharpness`) on the wrist camera sees the blur the frame
 members' features are trained to ignore.
@@ -45,7 +49,11 @@ DETECTOR_KINDS = {cls.kind: cls for cls in (AnomalyDetector, MotionDetector, Sha
 MEMBER_SUFFIXES = {MotionDetector.kind: "_motion", SharpnessDetector.kind: "_sharpness"}
 CALIBRATION_SCORES_FILE = "calibration_scores.safetensors"
 COMBINATIONS = {"max_ratio": "max over members of score / member normalizer",
-                "min_p": "-log10 of the smallest conformal p-value over members"}
+                "min_p": "-log10 of the smallest conformal p-value over members",
+                "rank_ratio": "max over members of the conformal rank below the member normalizer (in [0, 1)), "
+                              "score / member normalizer from it on"}
+# Combinations that rank a member's scores among its held-out nominal calibration scores.
+RANKED_COMBINATIONS = ("min_p", "rank_ratio")
 
 
 def combined_score(member_scores: dict[str, np.ndarray]) -> np.ndarray:
@@ -61,14 +69,38 @@ def conformal_p_values(scores: np.ndarray, calibration: np.ndarray) -> np.ndarra
     return (1.0 + at_least) / (len(ranked) + 1.0)
 
 
+def _nan_kept(scores, units: np.ndarray) -> np.ndarray:
+    """`units`, NaN where `scores` is: a rank would count a NaN score as above every calibration score."""
+    return np.where(np.isnan(np.asarray(scores, dtype=np.float64)), np.nan, units)
+
+
+def rank_ratio_units(scores, normalizer: float, calibration: np.ndarray) -> np.ndarray:
+    """`rank_ratio` units of one member's scores (float64): score / normalizer from the normalizer on;
+    below it -log10 of the conformal p-value among `calibration`, divided by that of the normalizer
+    itself, so the units rise monotonically through 1 where the two meet. NaN stays NaN."""
+    scores = np.asarray(scores, dtype=np.float64)
+    at_unit = -np.log10(conformal_p_values(np.array([normalizer]), calibration))[0]
+    if at_unit <= 0:
+        raise ValueError(f"normalizer {normalizer:.4g} lies at or below every calibration score, so no rank "
+                         "reaches it: a member's normalizer must be a quantile of its calibration scores")
+    below = np.minimum(-np.log10(conformal_p_values(scores, calibration)) / at_unit, np.nextafter(1.0, 0.0))
+    ratio = scores / normalizer
+    return _nan_kept(scores, np.where(ratio >= 1.0, ratio, below))
+
+
 def member_units(raw_scores: dict[str, np.ndarray], combination: str, normalizers: dict[str, float],
                  calibration_scores: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """Each member's raw score in the units its combination shares (float64): score / normalizer for
-    `max_ratio`, -log10 of its conformal p-value among its calibration scores for `min_p`."""
+    `max_ratio`, -log10 of its conformal p-value among its calibration scores for `min_p`, the two
+    joined at the normalizer for `rank_ratio`. NaN scores stay NaN, so a frame no member can judge is
+    not counted as nominal."""
     if combination == "max_ratio":
         return {name: np.asarray(s, dtype=np.float64) / normalizers[name] for name, s in raw_scores.items()}
     if combination == "min_p":
-        return {name: -np.log10(conformal_p_values(s, calibration_scores[name])) for name, s in raw_scores.items()}
+        return {name: _nan_kept(s, -np.log10(conformal_p_values(s, calibration_scores[name])))
+                for name, s in raw_scores.items()}
+    if combination == "rank_ratio":
+        return {name: rank_ratio_units(s, normalizers[name], calibration_scores[name]) for name, s in raw_scores.items()}
     raise ValueError(f"unknown combination {combination!r}; choose one of {sorted(COMBINATIONS)}")
 
 
@@ -113,9 +145,9 @@ def member_name(det: AnomalyDetector) -> str:
 
 class MultiCameraDetector:
     """Named `AnomalyDetector`s (per camera, and temporal); anomalous iff the largest member's score, in
-    the units `combination` gives them, reaches the threshold. `min_p` needs each member's scores of the
-    held-out nominal calibration frames (`calibration_scores`); with `max_ratio` they are optional (the
-    trainer stores them either way)."""
+    the units `combination` gives them, reaches the threshold. `min_p` and `rank_ratio` need each member's
+    scores of the held-out nominal calibration frames (`calibration_scores`); with `max_ratio` they are
+    optional (the trainer stores them either way)."""
 
     def __init__(self, members: dict[str, AnomalyDetector], normalizers: dict[str, float], threshold: float = 1.0,
                  threshold_info: dict | None = None, debounce_n: int = 2, debounce_m: int = 3, extra: dict | None = None,
@@ -134,8 +166,11 @@ class MultiCameraDetector:
         NofMDebounce(debounce_n, debounce_m)  # validates n, m
         if combination not in COMBINATIONS:
             raise ValueError(f"unknown combination {combination!r}; choose one of {sorted(COMBINATIONS)}")
-        if combination == "min_p" or calibration_scores is not None:
-            calibration_scores = _checked_calibration_scores(calibration_scores, members)
+        if combination in RANKED_COMBINATIONS or calibration_scores is not None:
+            calibration_scores = _checked_calibration_scores(calibration_scores, members, combination)
+        if combination == "rank_ratio":
+            for name, calibration in calibration_scores.items():  # a normalizer no rank reaches raises here
+                rank_ratio_units(np.empty(0), normalizers[name], calibration)
         self.combination, self.calibration_scores = combination, calibration_scores
         self.members, self.normalizers = dict(members), {k: float(v) for k, v in normalizers.items()}
         self.threshold, self.threshold_info = float(threshold), threshold_info or {}
@@ -231,8 +266,8 @@ class MultiCameraDetector:
             members[name] = _load_member(directory / subdir, device)
         combination = cfg.get("combination", "max_ratio")  # artifacts written before min_p existed
         calibration = directory / CALIBRATION_SCORES_FILE
-        if combination == "min_p" and not calibration.is_file():
-            raise FileNotFoundError(f"{path} combines its members by min_p, which needs their calibration scores in "
+        if combination in RANKED_COMBINATIONS and not calibration.is_file():
+            raise FileNotFoundError(f"{path} combines its members by {combination}, which needs their calibration scores in "
                                     f"{calibration}; that file is missing: copy the whole detector directory")
         known = {"format_version", "members", "combination", "normalizers", "threshold", "threshold_info", "debounce"}
         return cls(members, cfg["normalizers"], cfg["threshold"], cfg["threshold_info"], cfg["debounce"]["n"],
@@ -241,11 +276,11 @@ class MultiCameraDetector:
                    calibration_scores=load_file(str(calibration)) if calibration.is_file() else None)
 
 
-def _checked_calibration_scores(calibration_scores: dict | None, members: dict) -> dict[str, np.ndarray]:
+def _checked_calibration_scores(calibration_scores: dict | None, members: dict, combination: str) -> dict[str, np.ndarray]:
     """Each member's calibration scores as a finite, non-empty float64 array, or a clear error."""
     calibration_scores = calibration_scores or {}
     if set(calibration_scores) != set(members):
-        raise ValueError(f"combination min_p needs every member's calibration scores: got them for "
+        raise ValueError(f"combination {combination} needs every member's calibration scores: got them for "
                          f"{sorted(calibration_scores)}, members are {sorted(members)}")
     checked = {name: np.asarray(s, dtype=np.float64).ravel() for name, s in calibration_scores.items()}
     bad = [name for name, s in checked.items() if s.size == 0 or not np.isfinite(s).all()]

@@ -86,8 +86,9 @@ def write_report(report: dict, out: Path, config: dict) -> None:
         "",
     ]
     if "members" in report:
-        unit = ("ranked among its own calibration scores, as -log10 of its conformal p-value"
-                if report.get("combination") == "min_p" else "divided by its normalizer")
+        unit = {"min_p": "ranked among its own calibration scores, as -log10 of its conformal p-value",
+                "rank_ratio": "ranked among its own calibration scores below its normalizer (in [0, 1)) and divided "
+                              "by it from there on"}.get(report.get("combination"), "divided by its normalizer")
         lines += [f"Members judged together (`{report.get('combination', 'max_ratio')}`: anomalous iff any member's "
                   f"score, {unit}, reaches the threshold); each member's own report is in its directory:", ""]
         lines += [f"- `{key}`: [{sub}/report.md]({sub}/report.md), normalizer {report['normalizers'][key]:.4g}"

@@ -24,6 +24,7 @@ from safety_layer.detector.metrics import frame_metrics, per_type_metrics, rollo
 from safety_layer.detector.motion import MotionDetector, lagged_differences, lagged_states
 from safety_layer.detector.multi import (
     COMBINATIONS,
+    RANKED_COMBINATIONS,
     MultiCameraDetector,
     combined_score,
     member_dirname,
@@ -155,7 +156,8 @@ class TrainDetectorConfig:
     sparse_scaling_cameras: list[str] = field(default_factory=list)
     # How several members' scores are judged together (`MultiCameraDetector`): `max_ratio` divides each
     # by its own 1 % nominal quantile; `min_p` ranks each among its own calibration scores (a conformal
-    # p-value), which puts the members in the same units over their whole range.
+    # p-value), which puts the members in the same units over their whole range; `rank_ratio` ranks below
+    # that quantile and divides from it on (configs/detector/cpu-small.yaml's choice).
     combination: str = "max_ratio"
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
@@ -620,9 +622,9 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> tuple[MultiCameraDetector, d
     keys = list(dict.fromkeys(cfg.camera_keys or []))
     if cfg.combination not in COMBINATIONS:
         raise ValueError(f"--combination={cfg.combination}: choose one of {sorted(COMBINATIONS)}")
-    if cfg.combination == "min_p" and cfg.threshold.calibration_fraction <= 0:
-        raise ValueError("--combination=min_p ranks each member's scores among its held-out nominal calibration "
-                         "scores: keep --threshold.calibration_fraction above 0")
+    if cfg.combination in RANKED_COMBINATIONS and cfg.threshold.calibration_fraction <= 0:
+        raise ValueError(f"--combination={cfg.combination} ranks each member's scores among its held-out nominal "
+                         "calibration scores: keep --threshold.calibration_fraction above 0")
     if len(keys) < 2:
         raise ValueError(f"camera_keys needs >= 2 distinct cameras for a multi-camera detector, got {keys}")
     motion_key = cfg.motion.camera_key

@@ -74,6 +74,7 @@ def test_presets_parse_with_draccus():
     assert cfg.backbone.arch == "resnet18" and cfg.backbone.init == "random" and cfg.dino.epochs == 3
     assert cfg.camera_rois == {"observation.images.scene": [0.5, 0.0, 1.0, 1.0]}
     assert cfg.sparse_scaling_cameras == ["observation.images.wrist"]
+    assert cfg.combination == "rank_ratio" and cfg.threshold.calibration_fraction > 0
     paper = draccus.parse(TrainDetectorConfig, config_path="configs/detector/paper.yaml", args=[])
     assert paper.backbone.arch == "resnet50" and paper.dino.output_dim == 65536
     assert paper.dino.warmup_teacher_temp != paper.dino.teacher_temp
@@ -229,37 +230,52 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         train_multi_camera(replace(cfg, release=replace(cfg.release, camera_key="observation.images.front")))
 
 
-def test_a_min_p_combination_ranks_each_member_among_its_calibration_scores(synth_video_datasets, tmp_path):
+def _min_p_by_hand(det, scores: dict) -> np.ndarray:
+    """-log10 of each frame's smallest p-value among the members: (1 + #calibration >= s) / (n + 1)."""
+    return np.max([-np.log10(_p_by_hand(det.calibration_scores[k], scores[k])) for k in det.members], axis=0)
+
+
+def _rank_ratio_by_hand(det, scores: dict) -> np.ndarray:
+    """Each member's score / normalizer from 1 on, below it its -log10 p-value over that of the normalizer."""
+    units = []
+    for k in det.members:
+        cal, unit, s = det.calibration_scores[k], det.normalizers[k], np.asarray(scores[k], dtype=np.float64)
+        rank = np.log10(_p_by_hand(cal, s)) / np.log10(_p_by_hand(cal, np.array([unit])))
+        units.append(np.where(s >= unit, s / unit, np.minimum(rank, np.nextafter(1.0, 0.0))))
+    return np.max(units, axis=0)
+
+
+def _p_by_hand(calibration: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    return (1 + (calibration[None, :] >= scores[:, None]).sum(1)) / (len(calibration) + 1)
+
+
+@pytest.mark.parametrize("combination, by_hand", [("min_p", _min_p_by_hand), ("rank_ratio", _rank_ratio_by_hand)])
+def test_a_ranked_combination_ranks_each_member_among_its_calibration_scores(synth_video_datasets, tmp_path,
+                                                                            combination, by_hand):
     nominal, val = synth_video_datasets
     scene = "observation.images.scene"
     args = [f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
             f"--camera_keys=[{CAM},{scene}]", "--backbone.image_size=32", "--dino.enabled=false",
             "--threshold.method=conformal", "--threshold.false_alarm_rate=0.25", "--progress=false",
-            "--combination=min_p"]
+            f"--combination={combination}"]
     out = run(draccus.parse(TrainDetectorConfig, args=args))
     det, report = load_detector(out), json.loads((out / "report.json").read_text())
-    assert det.combination == "min_p" and report["combination"] == "min_p" and "`min_p`" in (out / "report.md").read_text()
+    assert det.combination == combination and report["combination"] == combination
+    assert f"`{combination}`" in (out / "report.md").read_text()
     # The stored calibration scores are each member's own scores of the held-out calibration frames.
     calibration = {k: load_frames("local/nominal", nominal, k, episodes=report["splits"]["calibration_episodes"],
                                   progress=False).frames for k in det.camera_keys}
     raw = {k: member.score(calibration[k]) for k, member in det.members.items()}
     for key in det.members:
         np.testing.assert_allclose(det.calibration_scores[key], np.sort(raw[key]), rtol=1e-6)
-
-    def min_p_by_hand(scores: dict) -> np.ndarray:
-        """-log10 of each frame's smallest p-value among the members: (1 + #calibration >= s) / (n + 1)."""
-        p = [(1 + (det.calibration_scores[k][None, :] >= scores[k][:, None]).sum(1)) / (len(det.calibration_scores[k]) + 1)
-             for k in det.members]
-        return -np.log10(np.min(p, axis=0))
-
     views = {k: load_frames("local/val", val, k, progress=False).frames[:8] for k in det.camera_keys}
-    np.testing.assert_allclose(det.score(views), min_p_by_hand({k: m.score(views[k]) for k, m in det.members.items()}),
+    np.testing.assert_allclose(det.score(views), by_hand(det, {k: m.score(views[k]) for k, m in det.members.items()}),
                                rtol=1e-5)
     # The threshold is the combined calibration scores' conformal quantile at the stated rate.
-    assert det.threshold == pytest.approx(conformal_threshold(min_p_by_hand(raw), 0.25).value, rel=1e-6)
+    assert det.threshold == pytest.approx(conformal_threshold(by_hand(det, raw), 0.25).value, rel=1e-6)
     with pytest.raises(ValueError, match="choose one of"):
         run(draccus.parse(TrainDetectorConfig, args=[*args[:-1], "--combination=mean"]))
-    with pytest.raises(ValueError, match="keep --threshold.calibration_fraction above 0"):
+    with pytest.raises(ValueError, match=f"--combination={combination} ranks .* keep --threshold.calibration_fraction above 0"):
         run(draccus.parse(TrainDetectorConfig, args=[*args, "--threshold.calibration_fraction=0"]))
 
 

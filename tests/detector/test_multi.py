@@ -1,4 +1,4 @@
-"""MultiCameraDetector: per-member units (ratios or conformal p-values), any member's anomaly counts, save/load,
+"""MultiCameraDetector: per-member units (ratios, conformal p-values or both), any member's anomaly counts, save/load,
 clear errors."""
 
 import json
@@ -8,7 +8,7 @@ import pytest
 from detector_kit import make_detector
 
 from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
-from safety_layer.detector.multi import combined_score, conformal_p_values, member_units
+from safety_layer.detector.multi import combined_score, conformal_p_values, member_units, rank_ratio_units
 from safety_layer.detector.threshold import conformal_threshold
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
@@ -96,6 +96,63 @@ def test_min_p_puts_members_with_different_tails_in_the_same_units():
     combined_calibration = combined_score(member_units(calibration, "min_p", {WRIST: 1.0, SCENE: 1.0}, calibration))
     threshold = conformal_threshold(combined_calibration, 0.02).value
     assert np.mean(combined_score(units) >= threshold) == pytest.approx(0.02, abs=0.008)
+
+
+def test_rank_ratio_ranks_the_nominal_bulk_and_keeps_every_decision_of_max_ratio_from_1_on():
+    rng = np.random.default_rng(1)
+    # A light-tailed member and a heavy-tailed one, each with its 1 % calibration quantile as its unit.
+    light, heavy = rng.normal(1.0, 0.1, 4000), 5.0 * rng.standard_exponential(4000)
+    calibration = {WRIST: light[:2000], SCENE: heavy[:2000]}
+    normalizers = {k: conformal_threshold(v, 0.01).value for k, v in calibration.items()}
+    fresh = {WRIST: light[2000:], SCENE: heavy[2000:]}
+    ratio = member_units(fresh, "max_ratio", normalizers)
+    ranked = member_units(fresh, "rank_ratio", normalizers, calibration)
+    for name in fresh:
+        above = ratio[name] >= 1.0
+        np.testing.assert_array_equal(ranked[name][above], ratio[name][above])
+        assert (ranked[name][~above] >= 0).all() and (ranked[name][~above] < 1).all()
+        order = np.argsort(fresh[name])
+        assert (np.diff(ranked[name][order]) >= 0).all()
+    # Divided by one quantile, the light member's bulk sits near its unit and wins the maximum on nearly
+    # every nominal frame; ranked, each member is the larger on about half of them.
+    light_wins = {"max_ratio": np.mean(ratio[WRIST] > ratio[SCENE]), "rank_ratio": np.mean(ranked[WRIST] > ranked[SCENE])}
+    assert light_wins["max_ratio"] > 0.95 and light_wins["rank_ratio"] == pytest.approx(0.5, abs=0.05)
+    for level in (1.0, 1.1, 2.0):
+        np.testing.assert_array_equal(combined_score(ranked) >= level, combined_score(ratio) >= level)
+
+
+def test_rank_ratio_keeps_nan_and_refuses_a_unit_no_rank_reaches():
+    calibration = np.arange(1.0, 101.0)
+    units = rank_ratio_units([np.nan, 0.0, 50.0, 99.0, 200.0], 99.0, calibration)
+    assert np.isnan(units[0]) and units[1] == 0.0 and 0.0 < units[2] < 1.0 and units[3] == 1.0 and units[4] == pytest.approx(200 / 99)
+    # A score above every calibration one but below the unit still ranks below 1.
+    assert rank_ratio_units([100.5], 101.0, calibration)[0] < 1.0
+    with pytest.raises(ValueError, match="no rank reaches it"):
+        rank_ratio_units([1.0], 0.5, calibration)
+    assert np.isnan(member_units({WRIST: np.array([np.nan])}, "min_p", {WRIST: 1.0}, {WRIST: calibration})[WRIST]).all()
+
+
+def test_a_rank_ratio_detector_round_trips_and_needs_its_calibration_scores(multi, synth_frames, tmp_path):
+    _, nominal, occluded = synth_frames
+    calibration = {name: det.score(nominal) for name, det in multi.members.items()}
+    det = MultiCameraDetector(multi.members, multi.normalizers, threshold=1.0, combination="rank_ratio",
+                              calibration_scores=calibration)
+    both = {WRIST: np.concatenate([nominal, occluded]), SCENE: np.concatenate([occluded, nominal])}
+    # The occluded frames' decisions at the unit are max_ratio's (the fixture's detector).
+    np.testing.assert_array_equal(det.is_anomalous(both), multi.is_anomalous(both))
+    assert det.is_anomalous({WRIST: occluded, SCENE: nominal}).all()
+    det.save_pretrained(tmp_path / "det")
+    loaded = load_detector(tmp_path / "det")
+    assert loaded.combination == "rank_ratio"
+    np.testing.assert_array_equal(loaded.score(both), det.score(both))
+    (tmp_path / "det" / "calibration_scores.safetensors").unlink()
+    with pytest.raises(FileNotFoundError, match="combines its members by rank_ratio, which needs their calibration"):
+        load_detector(tmp_path / "det")
+    with pytest.raises(ValueError, match="combination rank_ratio needs every member's calibration scores"):
+        MultiCameraDetector(multi.members, multi.normalizers, combination="rank_ratio")
+    with pytest.raises(ValueError, match="no rank reaches it"):
+        MultiCameraDetector(multi.members, {WRIST: 1e-9, SCENE: multi.normalizers[SCENE]}, combination="rank_ratio",
+                            calibration_scores=calibration)
 
 
 def test_a_min_p_detector_scores_by_rank_and_round_trips(multi, synth_frames, tmp_path):
