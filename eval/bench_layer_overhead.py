@@ -39,7 +39,8 @@ def main() -> None:
     parser.add_argument("--threshold", default="conformal", help="the detector's stored operating point")
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--target_colour", default=None, help="for single-task policies, e.g. blue")
-    parser.add_argument("--detection_stride", type=int, default=1, help="score every n-th idle frame")
+    parser.add_argument("--detection_stride", type=int, default=None,
+                        help="score every n-th idle frame (default: the policy's preset, as safety-eval picks it)")
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -54,9 +55,10 @@ def main() -> None:
         else:
             detector = load_detector(args.detector_path)
             detector.use_threshold(args.threshold)
-        layer_cfg = resolve_preset("bowl")
+        layer_cfg = resolve_preset("bowl", None, bare.policy.config.type)
         layer_cfg.concurrent_detection = concurrent
-        layer_cfg.detection_stride = args.detection_stride
+        if args.detection_stride is not None:
+            layer_cfg.detection_stride = args.detection_stride
         layers[name] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post, layer_cfg, detector,
                                          success_model)
     env = BowlEnv(target_colour=args.target_colour)
@@ -106,7 +108,7 @@ def main() -> None:
     medians = {name: 1e3 * float(np.median(values[5:])) for name, values in times.items()}
     result = {
         "policy": args.policy_path, "detector": args.detector_path, "steps": args.steps, "episodes": seed + 1,
-        "detection_stride": args.detection_stride,
+        "detection_stride": layer_cfg.detection_stride,
         "mean_ms": means, "median_ms": medians,
         # A stride scores fewer frames only while no frame in the debounce window was over the threshold.
         "scored_fraction": {name: float(np.mean(flags[5:])) for name, flags in scored.items()},

@@ -77,9 +77,11 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     success_model: ArtifactPath = field(default_factory=ArtifactPath)
     # Anomaly suite passed to the env config's `anomalies` field (None: nominal episodes).
     anomalies: str | None = None
-    # Layer preset (robot layout, filter, ladder); default: configs/safety/<env.type>.yaml.
+    # Layer preset (robot layout, filter, ladder); default: configs/safety/<env.type>_<policy.type>.yaml
+    # if there is one, else configs/safety/<env.type>.yaml.
     safety_preset: Path | None = None
-    # Score every n-th frame while nothing is amiss (the preset's `detection_stride`, default 1).
+    # Score every n-th frame while nothing is amiss (the preset's `detection_stride`: 1 in bowl.yaml, 2 in
+    # bowl_octo.yaml).
     detection_stride: int | None = None
     # After ER1/ER2 clear, return to a success-model start pose before handing back (the preset's
     # `recovery.hand_back_from_start`, default false): for policies that resume poorly mid-task.
@@ -124,10 +126,11 @@ def _rate(k: int, n: int) -> dict:
             "ci95_pc": [100.0 * b for b in wilson_interval(k, n)]}
 
 
-def resolve_preset(env_type: str, preset: Path | None = None) -> SafetyLayerConfig:
-    """The layer config from `preset`, else configs/safety/<env_type>.yaml (cwd first, then this repo)."""
-    candidates = ([preset] if preset else
-                  [Path("configs/safety") / f"{env_type}.yaml", REPO_ROOT / "configs/safety" / f"{env_type}.yaml"])
+def resolve_preset(env_type: str, preset: Path | None = None, policy_type: str | None = None) -> SafetyLayerConfig:
+    """The layer config from `preset`, else configs/safety/<env_type>_<policy_type>.yaml where one exists
+    (settings for one policy on that env), else configs/safety/<env_type>.yaml; cwd first, then this repo."""
+    names = [f"{env_type}_{policy_type}.yaml"] * (policy_type is not None) + [f"{env_type}.yaml"]
+    candidates = [preset] if preset else [root / "configs/safety" / name for root in (Path(), REPO_ROOT) for name in names]
     for path in candidates:
         if Path(path).is_file():
             return draccus.parse(SafetyLayerConfig, config_path=path, args=[])
@@ -370,7 +373,7 @@ def markdown_tables(infos: list[dict]) -> str:
 
 def layer_config(cfg: SafetyEvalPipelineConfig) -> SafetyLayerConfig:
     """The layer's config: the preset with the command line's overrides."""
-    layer_cfg = resolve_preset(cfg.env.type, cfg.safety_preset)
+    layer_cfg = resolve_preset(cfg.env.type, cfg.safety_preset, cfg.policy.type)
     layer_cfg.detection = cfg.safety
     if cfg.detection_stride is not None:
         layer_cfg = replace(layer_cfg, detection_stride=cfg.detection_stride)  # re-validates

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from safety_layer.cli.eval import (
     markdown_tables,
     paired_comparison,
     parse_config,
+    resolve_preset,
     safety_metrics,
     wilson_interval,
 )
@@ -105,6 +107,23 @@ def test_eval_detection_stride_flag_overrides_the_preset(monkeypatch, tmp_path):
     assert info["safety"]["detection_delay_steps"]["values"] == [1, 1]
     with pytest.raises(ValueError, match="detection_stride must be >= 1"):
         run_cli(monkeypatch, tmp_path / "zero", "--safety=true", "--detection_stride=0", detector=scorer)
+
+
+def test_a_policy_s_own_preset_is_picked_over_the_env_s(monkeypatch, tmp_path):
+    presets = tmp_path / "configs" / "safety"
+    presets.mkdir(parents=True)
+    (presets / "reach.yaml").write_text(yaml.safe_dump(PRESET))
+    (presets / "reach_slowpolicy.yaml").write_text("<<: !include reach.yaml\ndetection_stride: 3\n")
+    monkeypatch.chdir(tmp_path)
+    env_preset = resolve_preset("reach", None, "fastpolicy")
+    assert env_preset.detection_stride == 1 and env_preset.recovery.er1_hold_s == 1.0
+    # The policy's file changes what it sets and inherits the rest.
+    assert resolve_preset("reach", None, "slowpolicy") == replace(env_preset, detection_stride=3)
+    assert resolve_preset("reach", presets / "reach.yaml", "slowpolicy") == env_preset  # --safety_preset wins
+    # The shipped one: octo on the bowl scene scores every second idle frame, the rest is bowl.yaml's.
+    assert resolve_preset("bowl", None, "octo") == replace(resolve_preset("bowl", None, "act"), detection_stride=2)
+    with pytest.raises(FileNotFoundError, match="no safety-layer preset at"):
+        resolve_preset("no_such_env", None, "octo")
 
 
 @pytest.mark.parametrize("start_check", ["true", "false"])
