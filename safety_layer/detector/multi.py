@@ -5,7 +5,7 @@ a fixed scene camera sees the table (a bowl taken away, flipped or moved while t
 elsewhere), and a temporal member on the fixed camera sees a bowl that is being shaken or pushed.
 Each member keeps its own backbone, bank and statistics. Its score is put in units shared by all
 members, and the frames are anomalous iff the largest member's reaches the combined threshold, which is
-calibrated on the combined scores of the same held-out nominal episodes. Two ways to share units
+calibrated on the combined scores of the same held-out nominal episodes. Three ways to share units
 (`combination`):
 
 - `max_ratio`: a member's score divided by its own per-frame nominal quantile (its `conformal`
