@@ -15,6 +15,7 @@ import argparse
 import copy
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,9 @@ def main() -> None:
     torch.set_num_threads(1)
     bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
     success_model = SuccessModel.load(args.success_model_path)
+    preset = resolve_preset("bowl", None, bare.policy.config.type)
+    if args.detection_stride is not None:
+        preset = replace(preset, detection_stride=args.detection_stride)
     layers = {}
     for name, concurrent in (("layer_concurrent", True), ("layer_concurrent_process", True),
                              ("layer_sequential", False)):
@@ -55,12 +59,8 @@ def main() -> None:
         else:
             detector = load_detector(args.detector_path)
             detector.use_threshold(args.threshold)
-        layer_cfg = resolve_preset("bowl", None, bare.policy.config.type)
-        layer_cfg.concurrent_detection = concurrent
-        if args.detection_stride is not None:
-            layer_cfg.detection_stride = args.detection_stride
-        layers[name] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post, layer_cfg, detector,
-                                         success_model)
+        layers[name] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post,
+                                         replace(preset, concurrent_detection=concurrent), detector, success_model)
     env = BowlEnv(target_colour=args.target_colour)
     times: dict[str, list[float]] = {"policy": [], **{name: [] for name in layers}}
     scored = {name: [] for name in layers}  # whether each timed step's frame was scored, not only checked
@@ -108,7 +108,7 @@ def main() -> None:
     medians = {name: 1e3 * float(np.median(values[5:])) for name, values in times.items()}
     result = {
         "policy": args.policy_path, "detector": args.detector_path, "steps": args.steps, "episodes": seed + 1,
-        "detection_stride": layer_cfg.detection_stride,
+        "detection_stride": preset.detection_stride,
         "mean_ms": means, "median_ms": medians,
         # A stride scores fewer frames only while no frame in the debounce window was over the threshold.
         "scored_fraction": {name: float(np.mean(flags[5:])) for name, flags in scored.items()},

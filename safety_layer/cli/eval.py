@@ -129,7 +129,7 @@ def _rate(k: int, n: int) -> dict:
 def resolve_preset(env_type: str, preset: Path | None = None, policy_type: str | None = None) -> SafetyLayerConfig:
     """The layer config from `preset`, else configs/safety/<env_type>_<policy_type>.yaml where one exists
     (settings for one policy on that env), else configs/safety/<env_type>.yaml; cwd first, then this repo."""
-    names = [f"{env_type}_{policy_type}.yaml"] * (policy_type is not None) + [f"{env_type}.yaml"]
+    names = ([f"{env_type}_{policy_type}.yaml"] if policy_type else []) + [f"{env_type}.yaml"]
     candidates = [preset] if preset else [root / "configs/safety" / name for root in (Path(), REPO_ROOT) for name in names]
     for path in candidates:
         if Path(path).is_file():

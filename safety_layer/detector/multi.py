@@ -74,15 +74,22 @@ def _nan_kept(scores, units: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(np.asarray(scores, dtype=np.float64)), np.nan, units)
 
 
+def _rank_at_unit(normalizer: float, calibration: np.ndarray) -> float:
+    """-log10 of the normalizer's own conformal p-value among `calibration`, which `rank_ratio` divides
+    ranks by; > 0, or a clear error."""
+    at_unit = -np.log10(conformal_p_values(np.array([normalizer]), calibration))[0]
+    if at_unit <= 0:
+        raise ValueError(f"normalizer {normalizer:.4g} lies at or below every calibration score, so no rank "
+                         "reaches it: a member's normalizer must be a quantile of its calibration scores")
+    return at_unit
+
+
 def rank_ratio_units(scores, normalizer: float, calibration: np.ndarray) -> np.ndarray:
     """`rank_ratio` units of one member's scores (float64): score / normalizer from the normalizer on;
     below it -log10 of the conformal p-value among `calibration`, divided by that of the normalizer
     itself, so the units rise monotonically through 1 where the two meet. NaN stays NaN."""
     scores = np.asarray(scores, dtype=np.float64)
-    at_unit = -np.log10(conformal_p_values(np.array([normalizer]), calibration))[0]
-    if at_unit <= 0:
-        raise ValueError(f"normalizer {normalizer:.4g} lies at or below every calibration score, so no rank "
-                         "reaches it: a member's normalizer must be a quantile of its calibration scores")
+    at_unit = _rank_at_unit(normalizer, calibration)
     below = np.minimum(-np.log10(conformal_p_values(scores, calibration)) / at_unit, np.nextafter(1.0, 0.0))
     ratio = scores / normalizer
     return _nan_kept(scores, np.where(ratio >= 1.0, ratio, below))
@@ -170,7 +177,7 @@ class MultiCameraDetector:
             calibration_scores = _checked_calibration_scores(calibration_scores, members, combination)
         if combination == "rank_ratio":
             for name, calibration in calibration_scores.items():  # a normalizer no rank reaches raises here
-                rank_ratio_units(np.empty(0), normalizers[name], calibration)
+                _rank_at_unit(normalizers[name], calibration)
         self.combination, self.calibration_scores = combination, calibration_scores
         self.members, self.normalizers = dict(members), {k: float(v) for k, v in normalizers.items()}
         self.threshold, self.threshold_info = float(threshold), threshold_info or {}
