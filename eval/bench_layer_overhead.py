@@ -6,9 +6,10 @@ Four copies of the policy see the same observations of nominal bowl episodes: on
 SafetyLayer that scores the frame on a thread of this process concurrently with the policy, one in a
 layer that does the same with the detector in its own process (`DetectorProcess`, safety-eval's
 default), one in a layer that scores first. Each step times the four calls one after another (same
-frame, same machine load), and the env advances with the first layer's action. Reports mean and
-median times in ms and the mean added time as a ratio to the bare policy's mean step, the issue's
-overhead measure. Torch uses one thread per caller.
+frame, same machine load), and the env advances with the first layer's action. The bare policy is
+only stepped where the layers ran theirs and is reset with them, so a chunked policy (ACT) plans on
+the same steps in all four. Reports mean and median times in ms and the mean added time as a ratio to
+the bare policy's mean step, the issue's overhead measure. Torch uses one thread per caller.
 """
 
 import argparse
@@ -61,6 +62,10 @@ def main() -> None:
             detector.use_threshold(args.threshold)
         layers[name] = SafetyLayer.build(copy.deepcopy(bare.policy), bare.pre, bare.post,
                                          replace(preset, concurrent_detection=concurrent), detector, success_model)
+    # The layers decide alike; when theirs resets its policy (ER3, a hand-back), the bare one's queue goes too.
+    monitor = layers["layer_concurrent"].monitor
+    reset_layer_policy = monitor.on_policy_reset
+    monitor.on_policy_reset = lambda: (reset_layer_policy(), bare.reset())
     env = BowlEnv(target_colour=args.target_colour)
     times: dict[str, list[float]] = {"policy": [], **{name: [] for name in layers}}
     scored = {name: [] for name in layers}  # whether each timed step's frame was scored, not only checked
@@ -78,17 +83,19 @@ def main() -> None:
         batched = bare.lerobot_observation(obs, env.task_description)
         step: dict[str, float] = {}
         with torch.no_grad():
-            start = time.perf_counter()
-            bare.post(bare.policy.select_action(bare.pre(batched)))
-            step["policy"] = time.perf_counter() - start
             for name, layer in layers.items():
                 start = time.perf_counter()
                 layer_action = layer.select_action(batched)
                 step[name] = time.perf_counter() - start
                 if name == "layer_concurrent":
                     action = layer_action
-        # Only steps on which every layer lets the policy act compare like with like.
-        if all(layer.records[-1].policy_action is not None for layer in layers.values()):
+            # Only steps on which every layer lets the policy act compare like with like.
+            compared = all(layer.records[-1].policy_action is not None for layer in layers.values())
+            if compared:
+                start = time.perf_counter()
+                bare.post(bare.policy.select_action(bare.pre(batched)))
+                step["policy"] = time.perf_counter() - start
+        if compared:
             for name, seconds in step.items():
                 times[name].append(seconds)
             for name, layer in layers.items():

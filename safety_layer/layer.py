@@ -80,10 +80,13 @@ class SafetyLayerConfig:
     concurrent_detection: bool = True
     # Score every n-th frame while the ladder is idle and the debounce window holds no hit, every frame
     # otherwise. A chunked policy (ACT) spends most steps popping its queue, so scoring each frame costs
-    # more than the policy; n > 1 trades up to n - 1 frames of detection delay for that cost. Skipped
-    # frames are still checked (present, right shape, finite), so a camera that stops still stops the
-    # arm, and the policy runs inline on them: there is no scoring to overlap with. A release pause
-    # scores every frame.
+    # more than the policy; n > 1 trades up to n - 1 frames of detection delay for that cost. The n-th
+    # frames are counted in the policy's own steps since its last reset (not in episode steps, which
+    # also count holds and recoveries), so with n equal to a chunked policy's n_action_steps every
+    # scored idle frame is one the policy plans its next chunk on, and the scoring overlaps with that
+    # planning. Skipped frames are still checked (present, right shape, finite), so a camera that stops
+    # still stops the arm, and the policy runs inline on them: there is no scoring to overlap with. A
+    # release pause scores every frame.
     detection_stride: int = 1
     # Hysteresis: while the ladder recovers, a frame counts as anomalous from this fraction of the
     # threshold on, so a score that hovers just under the alarm level (a bowl still missing, seen from
@@ -176,6 +179,7 @@ class SafetyMonitor:
         self._release_alarm = False  # the release check stopped the last step; the ladder starts on this one
         self._pause_left: int | None = None  # steps of the release pause still to hold; None: not pausing
         self._executed_gripper = self.gripper.current
+        self.policy_steps = 0  # the policy's steps since its last reset: the detection stride's phase
 
     def reset(self, gripper_prefill: float | None = None, episode_seed: int | None = None) -> None:
         """Starts a new episode (the ladder's per-stage counters keep accumulating); `episode_seed` seeds
@@ -190,6 +194,7 @@ class SafetyMonitor:
         self._starting = True
         self._views, self._release_alarm, self._pause_left = None, False, None
         self._executed_gripper = self.gripper.current
+        self.policy_steps = 0
 
     @property
     def release_pausing(self) -> bool:
@@ -236,7 +241,7 @@ class SafetyMonitor:
         start_level = self.start_level if self._starting and self.ladder.stage == Stage.NONE else None
         record.threshold = alarm_level if start_level is None else start_level
         ee_pos, problem = self._read_ee_pos(observation)
-        scored = problem is None and self.scores_frame(step)
+        scored = problem is None and self.scores_frame()
         if scored:
             record.score, problem = self._score(observation, record)
         elif problem is None:
@@ -271,17 +276,18 @@ class SafetyMonitor:
         elif self._pause_left is not None:  # the ladder took over; a release waits for the policy to ask again
             self._pause_left = None
             record.event = f"{RELEASE_PAUSE_EVENT} alarm: {record.event}"
-        if decision.reset_policy and self.on_policy_reset is not None:
-            self.on_policy_reset()
+        if decision.reset_policy:
+            self.policy_steps = 0
+            if self.on_policy_reset is not None:
+                self.on_policy_reset()
         self._ladder_translation = decision.translation
         record.layer_s = time.perf_counter() - start
         return decision.translation is None and not self.release_pausing
 
-    def scores_frame(self, step: int | None = None) -> bool:
-        """Whether the frame of `step` (default: the next one) will be scored, or only checked."""
-        step = len(self.records) if step is None else step
+    def scores_frame(self) -> bool:
+        """Whether the next frame will be scored, or only checked."""
         stride = self.config.detection_stride
-        return not (stride > 1 and step % stride != 0 and self.ladder.stage == Stage.NONE
+        return not (stride > 1 and self.policy_steps % stride != 0 and self.ladder.stage == Stage.NONE
                     and not self.debouncer.has_hits and not self.release_pausing)
 
     def _observe_unscored(self, observation: dict) -> str | None:
@@ -405,6 +411,8 @@ class SafetyMonitor:
             raise RuntimeError("SafetyMonitor.decide called without observe(): call observe(obs) first")
         self._pending = None
         record.policy_s = policy_s
+        if policy_action is not None:
+            self.policy_steps += 1
         gripper_index = self.layout.gripper_action_index
         executed = self.hold_action()
         if record.fail_safe:
@@ -568,6 +576,8 @@ class SafetyLayer:
         finally:
             policy_error = future.exception()  # waits for the policy call
         if not use_policy:
+            if policy_error is None:
+                self.monitor.policy_steps += 1  # its action is discarded, but the policy's queue moved on
             return None, 0.0
         if policy_error is not None:
             raise policy_error

@@ -431,6 +431,25 @@ def test_a_release_pause_holds_still_with_the_gripper_closed_then_lets_go_withou
         SafetyLayerConfig(layout=LAYOUT, release_pause_s=-0.1)
 
 
+def test_the_stride_counts_the_policy_s_steps_so_a_hold_keeps_it_on_the_frames_a_chunked_policy_plans_on(obs):
+    # A policy that plans a chunk of 3 actions on every 3rd call; the release pause holds steps 5 and 6
+    # without calling it. Counted in episode steps the stride would then score steps 9, 12, ... while
+    # the policy plans on steps 8, 11, ...
+    layer = make_layer(release_pause_s=0.2, detection_stride=3)
+    monitor, planned, calls = layer.monitor, [], 0
+    monitor.reset()
+    for step, command in enumerate([0.0, 0.0] + [1.0] * 11):
+        acts = monitor.observe(dict(obs))
+        if acts:
+            if calls % 3 == 0:
+                planned.append(step)
+            calls += 1
+        monitor.decide(torch.tensor([[0.0, 0.0, 0.0, command]]) if acts else None)
+    scored = [r.step for r in monitor.records if not np.isnan(r.score)]
+    assert [r.policy_action is None for r in monitor.records[5:7]] == [True, True]  # the release pause
+    assert planned == [0, 3, 8, 11] and scored == [0, 3, 5, 6, 8, 11]
+
+
 def test_an_alarm_during_the_release_pause_keeps_the_gripper_closed_and_starts_the_ladder(obs):
     # Frames turn anomalous on step 5, inside the pause; 2 of 2 hits raise the alarm on step 6.
     layer = make_layer(SequenceScorer([0.0] * 5 + [1.0] * 20, threshold=0.9), release_pause_s=0.3)
