@@ -38,7 +38,9 @@ class AnomalyScorer(Protocol):
     `MultiCameraDetector` fit it). A scorer may also have `start_threshold` (float or None), the level
     of the layer's start check; one without it is judged by `threshold` alone. One with
     `has_release_check` true also has `release_ratio(views) -> float`, the release check's score over
-    its level (>= 1: the view does not look like a nominal release)."""
+    its level (>= 1: the view does not look like a nominal release). One with `history_keys` (a tuple
+    of view keys) is handed only those views on the frames it does not score, and none when it is
+    empty; one without it is handed all of them."""
 
     camera_keys: tuple[str, ...]
     threshold: float
@@ -291,11 +293,16 @@ class SafetyMonitor:
                     and not self.debouncer.has_hits and not self.release_pausing)
 
     def _observe_unscored(self, observation: dict) -> str | None:
-        """A skipped frame is still checked and handed to the detector's history; the problem, if any."""
-        views, problem = self._camera_views(observation)
+        """A skipped frame is still checked, and the views the detector keeps a history of are handed to
+        it; the problem, if any. The rest are only checked, not converted: on a chunked policy's queue
+        pops this is most of the layer's cost (the release check needs them all, as it may judge the frame)."""
+        kept = None if self.release_check_on else getattr(self.detector, "history_keys", None)
+        views, problem = self._camera_views(observation, kept)
         if problem is not None:
             return problem
         self._views = views
+        if kept is not None and not kept:
+            return None
         try:
             self.detector.observe(views)
         except Exception as error:  # a detector that cannot keep its history cannot judge the next frame
@@ -323,26 +330,34 @@ class SafetyMonitor:
             return None, "non-finite EE position"
         return ee_pos, None
 
-    def _camera_views(self, observation: dict) -> tuple[dict[str, np.ndarray], str | None]:
+    def _camera_views(self, observation: dict, kept: tuple[str, ...] | None = None
+                      ) -> tuple[dict[str, np.ndarray], str | None]:
         """Every camera the detector judges, as uint8 (1, H, W, 3), and any state it judges them with, as
-        float64 (1, S); the first problem found, if any."""
+        float64 (1, S); the first problem found, if any. With `kept`, all are checked but only those
+        keys are returned."""
         views = {}
         for key in self.detector.camera_keys:
-            views[key], problem = self._frame(observation, key)
+            keep = kept is None or key in kept
+            frame, problem = self._frame(observation, key, convert=keep)
             if problem is not None:
                 return views, problem
+            if keep:
+                views[key] = frame
         for key in getattr(self.detector, "state_keys", ()):
             if key not in observation:
                 return views, f"missing {key}, which the detector judges the frames with"
             value = observation[key]
             value = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
-            views[key] = value.astype(np.float64).reshape(1, -1)
-            if not np.isfinite(views[key]).all():
+            value = value.astype(np.float64).reshape(1, -1)
+            if not np.isfinite(value).all():
                 return views, f"{key} holds NaN or inf"
+            if kept is None or key in kept:
+                views[key] = value
         return views, None
 
-    def _frame(self, observation: dict, key: str) -> tuple[np.ndarray | None, str | None]:
-        """One camera as uint8 (1, H, W, 3), undoing preprocess_observation's float CHW."""
+    def _frame(self, observation: dict, key: str, convert: bool = True) -> tuple[np.ndarray | None, str | None]:
+        """One camera as uint8 (1, H, W, 3), undoing preprocess_observation's float CHW; with `convert`
+        false only checked (the array returned is then a view of the input, in its own dtype)."""
         if key not in observation:
             cams = sorted(k for k in observation if "image" in k)
             return None, f"missing camera {key} (observation has {cams})"
@@ -351,7 +366,8 @@ class SafetyMonitor:
             frame = frame.detach().cpu()
             if frame.ndim == 4 and frame.shape[1] == 3:
                 frame = frame.permute(0, 2, 3, 1)
-            frame = frame.contiguous().numpy()  # one copy; every later pass then reads contiguous memory
+            # One copy for a frame that is kept; every later pass then reads contiguous memory.
+            frame = (frame.contiguous() if convert else frame).numpy()
         frame = np.asarray(frame)
         if frame.ndim == 3:
             frame = frame[None]
@@ -367,7 +383,7 @@ class SafetyMonitor:
             if not np.all(np.isfinite(frame)):
                 return None, f"camera {key} frame contains NaN/inf"
             return None, f"camera {key} float frame outside [0, 1]"
-        return np.round(frame * 255.0).astype(np.uint8), None
+        return (np.round(frame * 255.0).astype(np.uint8) if convert else frame), None
 
     def _score(self, observation: dict, record: StepRecord) -> tuple[float, str | None]:
         views, problem = self._camera_views(observation)

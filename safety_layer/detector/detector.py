@@ -102,6 +102,11 @@ class DetectorMember(ABC):
         """Non-image observation keys `score_views` needs beside the cameras: none for a frame detector."""
         return ()
 
+    @property
+    def history_keys(self) -> tuple[str, ...]:
+        """The views `observe` keeps a history of: none for a frame detector, so it need not be called."""
+        return ()
+
     def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The safety layer's interface: {camera key: scores} for a dict of each camera's frames."""
         if self.camera_key not in views:

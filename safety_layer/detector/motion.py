@@ -100,6 +100,10 @@ class MotionDetector(AnomalyDetector):
     def state_keys(self) -> tuple[str, ...]:
         return () if self.state_key is None else (self.state_key,)
 
+    @property
+    def history_keys(self) -> tuple[str, ...]:
+        return (self.camera_key, *self.state_keys)
+
     def _to_tensor(self, frames: np.ndarray) -> torch.Tensor:
         # Differences are centred at 0, not photographs: ImageNet's mean and std do not apply.
         return frames_to_tensor(frames, self.image_size, self.device, self.roi, imagenet_normalize=False)

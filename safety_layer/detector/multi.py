@@ -193,6 +193,11 @@ class MultiCameraDetector:
         """Non-image observation keys some member needs in the views (a state-conditioned temporal one)."""
         return tuple(dict.fromkeys(k for det in self.members.values() for k in getattr(det, "state_keys", ())))
 
+    @property
+    def history_keys(self) -> tuple[str, ...]:
+        """The views the temporal members keep a history of (`observe`)."""
+        return tuple(dict.fromkeys(k for det in self.members.values() for k in det.history_keys))
+
     def score_views(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """{member name: score in the combination's units} for a dict of each camera's uint8 (B, H, W, 3)
         frames (and, for a state-conditioned member, each `state_keys` entry's (B, S) values)."""

@@ -89,7 +89,9 @@ def _receive(fd: int, deadline: float | None = None):
 
 def _describe(detector) -> dict:
     """What the layer reads off a detector without scoring: cheap, fixed until `use_threshold`."""
-    return {"camera_keys": tuple(detector.camera_keys), "state_keys": tuple(getattr(detector, "state_keys", ())),
+    state_keys = tuple(getattr(detector, "state_keys", ()))
+    return {"camera_keys": tuple(detector.camera_keys), "state_keys": state_keys,
+            "history_keys": tuple(getattr(detector, "history_keys", (*detector.camera_keys, *state_keys))),
             "threshold": float(detector.threshold), "threshold_info": dict(getattr(detector, "threshold_info", {})),
             "start_threshold": getattr(detector, "start_threshold", None),
             "has_release_check": bool(getattr(detector, "has_release_check", False)),
@@ -191,6 +193,10 @@ class DetectorProcess:
     @property
     def state_keys(self) -> tuple[str, ...]:
         return self._ready()["state_keys"]
+
+    @property
+    def history_keys(self) -> tuple[str, ...]:
+        return self._ready()["history_keys"]
 
     @property
     def threshold(self) -> float:

@@ -46,6 +46,7 @@ def test_the_worker_scores_what_the_detector_scores_in_process_history_included(
     _, nominal, occluded = synth_frames
     local = load_detector(saved_detector)
     assert worker.camera_keys == local.camera_keys and worker.threshold == local.threshold
+    assert worker.history_keys == local.history_keys == (SCENE,)  # what the temporal member keeps
     assert (worker.make_debouncer().n, worker.make_debouncer().m) == (2, 3)
     for det in (local, worker):
         det.reset()
@@ -53,8 +54,9 @@ def test_the_worker_scores_what_the_detector_scores_in_process_history_included(
     for t, frame in enumerate(frames):
         views = {WRIST: frame[None], SCENE: frames[(t + 3) % len(frames)][None]}  # a new scene view each frame
         if t == 2:  # a frame the layer does not score still enters the temporal member's history
-            local.observe(views)
-            worker.observe(views)
+            kept = {key: views[key] for key in local.history_keys}  # all the layer hands it on such a frame
+            local.observe(kept)
+            worker.observe(kept)
             continue
         got, expected = worker.score_views(views), local.score_views(views)
         assert got.keys() == expected.keys()

@@ -214,6 +214,23 @@ def test_detection_stride_hands_every_skipped_frame_to_the_detector_and_reset_st
         assert scorer.seen == ["observed" if step % 3 else "scored" for step in range(len(layer.records))]
 
 
+class FrameOnlyScorer(HistoryScorer):
+    history_keys = ()  # a frame detector: nothing to hand it on a skipped frame
+
+
+def test_a_detector_that_keeps_no_history_is_handed_no_skipped_frame_but_each_is_still_checked(obs):
+    scorer = FrameOnlyScorer(threshold=0.9)
+    layer = make_layer(scorer, detection_stride=3)
+    run_episode(layer, ReachEnv(), seed=0, max_steps=5)
+    assert len(layer.records) == 5 and scorer.seen == ["scored", "scored"]  # steps 0 and 3
+    layer.reset()
+    layer.select_action(dict(obs))  # scored
+    obs["observation.images.wrist"][0, 0, 0, 0] = float("nan")
+    action = layer.select_action(obs)  # skipped, and not converted, but checked
+    assert "NaN" in layer.records[-1].fail_safe and layer.records[-1].policy_action is None
+    assert action[0, :3].abs().sum() == 0.0 and np.isnan(layer.records[-1].score)
+
+
 class ThreadRecordingPolicyMixin:
     def select_action(self, batch):
         self.threads.append(threading.current_thread().name)
