@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 from emit import emit
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
@@ -41,12 +42,17 @@ def main() -> None:
     parser.add_argument("--threshold", default="conformal", help="the detector's stored operating point")
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--target_colour", default=None, help="for single-task policies, e.g. blue")
+    parser.add_argument("--policy_override", action="append", default=[], metavar="KEY=VALUE",
+                        help="a field of the policy's config, as safety-eval's --policy.KEY=VALUE "
+                             "(e.g. n_action_steps=1); repeatable")
     parser.add_argument("--detection_stride", type=int, default=None,
                         help="score every n-th idle frame (default: the policy's preset, as safety-eval picks it)")
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
+    overrides = {key: yaml.safe_load(value) for key, value in (o.split("=", 1) for o in args.policy_override)}
+    bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour),
+                                       overrides=overrides)
     success_model = SuccessModel.load(args.success_model_path)
     preset = resolve_preset("bowl", None, bare.policy.config.type)
     if args.detection_stride is not None:
@@ -114,7 +120,8 @@ def main() -> None:
     means = {name: 1e3 * float(np.mean(values[5:])) for name, values in times.items()}
     medians = {name: 1e3 * float(np.median(values[5:])) for name, values in times.items()}
     result = {
-        "policy": args.policy_path, "detector": args.detector_path, "steps": args.steps, "episodes": seed + 1,
+        "policy": args.policy_path, "policy_overrides": overrides, "detector": args.detector_path,
+        "steps": args.steps, "episodes": seed + 1,
         "detection_stride": preset.detection_stride,
         "mean_ms": means, "median_ms": medians,
         # A stride scores fewer frames only while no frame in the debounce window was over the threshold.

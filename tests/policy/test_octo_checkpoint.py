@@ -51,3 +51,17 @@ def test_mismatched_checkpoint_raises_clear_error(tmp_path):
     config_file.write_text(json.dumps({**saved, "dim_model": 48, "n_heads": 4}))
     with pytest.raises(CheckpointMismatchError, match="dim_model"):
         OctoPolicy.from_pretrained(tmp_path)
+
+
+def test_a_checkpoint_loads_with_config_overrides_validated_as_on_load(tmp_path):
+    from lerobot_env_bowl.record import PolicyActor
+    from lerobot_policy_octo import OctoPolicy, make_octo_pre_post_processors
+
+    config = make_config()
+    for saved in (OctoPolicy(config), *make_octo_pre_post_processors(config, bowl_stats())):
+        saved.save_pretrained(tmp_path)
+    actor = PolicyActor.from_checkpoint(tmp_path, overrides={"n_action_steps": 1})
+    assert actor.policy.config.n_action_steps == 1 and config.n_action_steps != 1
+    assert actor.policy.config.chunk_size == config.chunk_size  # the rest is the checkpoint's
+    with pytest.raises(ValueError, match="n_action_steps"):
+        PolicyActor.from_checkpoint(tmp_path, overrides={"n_action_steps": config.chunk_size + 1})

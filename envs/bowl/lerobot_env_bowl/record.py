@@ -11,6 +11,7 @@ A failed write or Ctrl-C discards only the unfinished episode: the dataset stays
 """
 
 
+import dataclasses
 import json
 import logging
 import shutil
@@ -110,12 +111,13 @@ class PolicyActor:
 
     @classmethod
     def from_checkpoint(cls, policy_path: str | Path, env: BowlEnvConfig | None = None,
-                        device: str = "cpu") -> "PolicyActor":
-        """An actor for a saved policy (`.../pretrained_model`) outside the `bowl-record` command."""
+                        device: str = "cpu", overrides: dict | None = None) -> "PolicyActor":
+        """An actor for a saved policy (`.../pretrained_model`) outside the `bowl-record` command;
+        `overrides` replaces fields of its config (as `--policy.KEY=VALUE` does), validated as on load."""
         register_third_party_plugins()
         cfg = RecordConfig.__new__(RecordConfig)  # only the fields PolicyActor reads
         cfg.env, cfg.device = env or BowlEnvConfig(), device
-        cfg.policy = PreTrainedConfig.from_pretrained(policy_path)
+        cfg.policy = dataclasses.replace(PreTrainedConfig.from_pretrained(policy_path), **(overrides or {}))
         cfg.policy.pretrained_path = Path(policy_path)
         return cls(cfg)
 
