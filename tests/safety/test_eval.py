@@ -120,10 +120,10 @@ def test_a_policy_s_own_preset_is_picked_over_the_env_s(monkeypatch, tmp_path):
     # The policy's file changes what it sets and inherits the rest.
     assert resolve_preset("reach", None, "slowpolicy") == replace(env_preset, detection_stride=3)
     assert resolve_preset("reach", presets / "reach.yaml", "slowpolicy") == env_preset  # --safety_preset wins
-    # The shipped ones: on the bowl scene octo scores every second idle frame and ACT the frame each of its
-    # 10-action chunks is planned on; the rest is bowl.yaml's.
+    # The shipped ones: on the bowl scene octo scores every second idle frame, the rest is bowl.yaml's,
+    # which a policy type without its own file (ACT) gets.
     assert resolve_preset("bowl", None, "octo") == replace(resolve_preset("bowl"), detection_stride=2)
-    assert resolve_preset("bowl", None, "act") == replace(resolve_preset("bowl"), detection_stride=10)
+    assert resolve_preset("bowl", None, "act") == resolve_preset("bowl")
     with pytest.raises(FileNotFoundError, match="no safety-layer preset at"):
         resolve_preset("no_such_env", None, "octo")
 
