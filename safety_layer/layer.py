@@ -294,8 +294,8 @@ class SafetyMonitor:
 
     def _observe_unscored(self, observation: dict) -> str | None:
         """A skipped frame is still checked, and the views the detector keeps a history of are handed to
-        it; the problem, if any. The rest are only checked, not converted: on a chunked policy's queue
-        pops this is most of the layer's cost (the release check needs them all, as it may judge the frame)."""
+        it; the problem, if any. The rest are only checked, not converted or sent, as a chunked policy's
+        queue pop costs little more than that (the release check needs them all: it may judge the frame)."""
         kept = None if self.release_check_on else getattr(self.detector, "history_keys", None)
         views, problem = self._camera_views(observation, kept)
         if problem is not None:
