@@ -11,11 +11,10 @@ A failed write or Ctrl-C discards only the unfinished episode: the dataset stays
 """
 
 
-import dataclasses
 import json
 import logging
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -117,7 +116,7 @@ class PolicyActor:
         register_third_party_plugins()
         cfg = RecordConfig.__new__(RecordConfig)  # only the fields PolicyActor reads
         cfg.env, cfg.device = env or BowlEnvConfig(), device
-        cfg.policy = dataclasses.replace(PreTrainedConfig.from_pretrained(policy_path), **(overrides or {}))
+        cfg.policy = replace(PreTrainedConfig.from_pretrained(policy_path), **(overrides or {}))
         cfg.policy.pretrained_path = Path(policy_path)
         return cls(cfg)
 
