@@ -16,7 +16,7 @@ trainer's report gives it), and AUROC and recall per anomaly type:
   so every member is in the same units over its whole range, not only at one quantile
   (`safety-train-detector --combination=min_p` ships it);
 - `rank_ratio`: `min_p`'s rank below each member's normalizer (rescaled to [0, 1)), the ratio from it
-  on (`--combination=rank_ratio`, configs/detector/cpu-small.yaml's choice);
+  on (`--combination=rank_ratio`, safety_layer/configs/detector/cpu-small.yaml's choice);
 - `sum_normalized`: the sum of the normalised scores.
 """
 

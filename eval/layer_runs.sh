@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The safety layer's runs of this version, on the seed sets of the other runs (3 x 50 episodes):
-#   bash eval/layer_runs.sh octo             # octo, its preset (configs/safety/bowl_octo.yaml: stride 2)
+#   bash eval/layer_runs.sh octo             # octo, its preset (safety_layer/configs/safety/bowl_octo.yaml: stride 2)
 #   bash eval/layer_runs.sh act_stride10     # ACT popping its 10-action queue, scoring every 10th frame
 #   bash eval/layer_runs.sh act_every_step   # ACT querying its model every step (temporal ensembling,
 #                                            # as the ACT paper runs it), every frame scored
@@ -9,7 +9,7 @@
 # it: from act_every_step's runs for its stride-2 variant, else from
 # `VARIANTS=state_sharpness bash eval/state_motion.sh act|octo`, which also builds the checkpoints,
 # rollouts, success models and ACT's detector; octo's detector is trained with
-# configs/detector/cpu-small-bowl.yaml into outputs/detector_octo_rank_ratio (README, "Detector").
+# safety_layer/configs/detector/cpu-small-bowl.yaml into outputs/detector_octo_rank_ratio (README, "Detector").
 # Every run is skipped when its output exists. Then:
 #   uv run python eval/pooled_table.py outputs/safety_eval_POLICY/RUN [--baseline DIR]
 set -euo pipefail

@@ -6,7 +6,7 @@
 # "--env.target_colour=blue" for a policy without language input), POLICY_EVAL=1 to also run
 # eval/policy_eval.py (instruction following and held-out phrasings, for language-conditioned policies),
 # N_ROLLOUTS (nominal policy rollouts recorded for the success model and the detector, default N_EPISODES),
-# TRAIN_DETECTOR=1 to first train DETECTOR (configs/detector/cpu-small.yaml) on datasets/bowl_expert plus
+# TRAIN_DETECTOR=1 to first train DETECTOR (safety_layer/configs/detector/cpu-small.yaml) on datasets/bowl_expert plus
 # those rollouts, which also calibrate its threshold (DETECTOR_ARGS: extra safety-train-detector flags).
 # LAYER_ARGS: extra safety-eval flags for the two conditions with the layer (e.g. "--hand_back_from_start=true",
 # which the README's octo rows use).
@@ -34,12 +34,12 @@ fi
 rm -rf "$OUT/nominal_rollouts"
 uv run bowl-record --root="$OUT/nominal_rollouts" --policy.path="$CKPT" --n_episodes="$N_ROLLOUTS" --seed=50000 \
     --repo_id=local/policy_nominal "${env_args[@]}" > "$OUT/record.log" 2>&1
-uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
+uv run safety-fit-success-model --config_path=safety_layer/configs/safety/fit_success_model_bowl.yaml \
     --dataset.repo_id=local/policy_nominal --dataset.root="$OUT/nominal_rollouts" \
     --output_dir="$OUT/success_model" > "$OUT/fit.log" 2>&1
 wait
 if [[ "${TRAIN_DETECTOR:-0}" == 1 ]]; then
-    uv run safety-train-detector --config_path=configs/detector/cpu-small.yaml \
+    uv run safety-train-detector --config_path=safety_layer/configs/detector/cpu-small.yaml \
         --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert \
         --rollouts.repo_id=local/policy_nominal --rollouts.root="$OUT/nominal_rollouts" \
         --threshold.calibration_fraction=0.5 \

@@ -34,13 +34,13 @@ for variant in $VARIANTS; do
 done
 mkdir -p "$OUT"
 if [[ ! -d "$CKPT" ]]; then
-    uv run lerobot-train --config_path="configs/policy/$POLICY-cpu-small.yaml" > "$OUT/train.log" 2>&1
+    uv run lerobot-train --config_path="safety_layer/configs/policy/$POLICY-cpu-small.yaml" > "$OUT/train.log" 2>&1
 fi
 if [[ ! -f "$OUT/success_model/.done" ]]; then  # nominal rollouts: the success model, and the detectors' bank
     rm -rf "$OUT/nominal_rollouts"
     uv run bowl-record --root="$OUT/nominal_rollouts" --policy.path="$CKPT" --n_episodes=100 --seed=50000 \
         --repo_id=local/policy_nominal "${ENV_ARGS[@]}" > "$OUT/record.log" 2>&1
-    uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
+    uv run safety-fit-success-model --config_path=safety_layer/configs/safety/fit_success_model_bowl.yaml \
         --dataset.repo_id=local/policy_nominal --dataset.root="$OUT/nominal_rollouts" \
         --output_dir="$OUT/success_model" > "$OUT/fit.log" 2>&1
     touch "$OUT/success_model/.done"
@@ -48,7 +48,7 @@ fi
 train() {  # DETECTOR_DIR [extra flags]
     local dir=$1; shift
     [[ -f "$dir/multi_camera.json" ]] && return
-    uv run safety-train-detector --config_path=configs/detector/cpu-small.yaml \
+    uv run safety-train-detector --config_path=safety_layer/configs/detector/cpu-small.yaml \
         --camera_keys='[observation.images.wrist,observation.images.scene]' \
         --motion.camera_key=observation.images.scene "$@" \
         --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert \

@@ -40,12 +40,12 @@ class DemoConfig:
     env_type: str = "bowl"
     seed: int = 0
     n_expert_episodes: int = 60
-    policy_config: Path = REPO_ROOT / "configs/policy/octo-cpu-small.yaml"
+    policy_config: Path = REPO_ROOT / "safety_layer/configs/policy/octo-cpu-small.yaml"
     policy_steps: int = 1500
     n_nominal_rollouts: int = 30
     n_anomalous_rollouts: int = 20
     anomalies: str = "paper"
-    detector_config: Path = REPO_ROOT / "configs/detector/cpu-small.yaml"
+    detector_config: Path = REPO_ROOT / "safety_layer/configs/detector/cpu-small.yaml"
     # One detector per camera, judged together: the wrist sees covers and blur, the scene camera's table
     # half sees bowls taken away or turned over. One key trains a single-camera detector.
     detector_camera_keys: list[str] = field(
@@ -55,7 +55,7 @@ class DemoConfig:
     detector_motion_camera_key: str | None = "observation.images.scene"
     # The conformal threshold needs >= 1/rate - 1 held-out nominal frames: 2 % fits a small demo.
     detector_false_alarm_rate: float = 0.02
-    success_model_config: Path = REPO_ROOT / "configs/safety/fit_success_model_bowl.yaml"
+    success_model_config: Path = REPO_ROOT / "safety_layer/configs/safety/fit_success_model_bowl.yaml"
     n_eval_episodes: int = 10
     # Fewer policy successes than this in the nominal rollouts: fit the success model on the expert demos.
     min_policy_successes: int = 5

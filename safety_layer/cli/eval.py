@@ -77,8 +77,8 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     success_model: ArtifactPath = field(default_factory=ArtifactPath)
     # Anomaly suite passed to the env config's `anomalies` field (None: nominal episodes).
     anomalies: str | None = None
-    # Layer preset (robot layout, filter, ladder); default: configs/safety/<env.type>_<policy.type>.yaml
-    # if there is one, else configs/safety/<env.type>.yaml.
+    # Layer preset (robot layout, filter, ladder); default: safety_layer/configs/safety/<env.type>_<policy.type>.yaml
+    # if there is one, else safety_layer/configs/safety/<env.type>.yaml.
     safety_preset: Path | None = None
     # Score every n-th frame while nothing is amiss (the preset's `detection_stride`: 1 in bowl.yaml, 2 in
     # bowl_octo.yaml).
@@ -127,15 +127,15 @@ def _rate(k: int, n: int) -> dict:
 
 
 def resolve_preset(env_type: str, preset: Path | None = None, policy_type: str | None = None) -> SafetyLayerConfig:
-    """The layer config from `preset`, else configs/safety/<env_type>_<policy_type>.yaml where one exists
-    (settings for one policy on that env), else configs/safety/<env_type>.yaml; cwd first, then this repo."""
+    """The layer config from `preset`, else safety_layer/configs/safety/<env_type>_<policy_type>.yaml where one exists
+    (settings for one policy on that env), else safety_layer/configs/safety/<env_type>.yaml; cwd first, then this repo."""
     names = ([f"{env_type}_{policy_type}.yaml"] if policy_type else []) + [f"{env_type}.yaml"]
-    candidates = [preset] if preset else [root / "configs/safety" / name for root in (Path(), REPO_ROOT) for name in names]
+    candidates = [preset] if preset else [root / "safety_layer/configs/safety" / name for root in (Path(), REPO_ROOT) for name in names]
     for path in candidates:
         if Path(path).is_file():
             return draccus.parse(SafetyLayerConfig, config_path=path, args=[])
     raise FileNotFoundError(f"no safety-layer preset at {[str(c) for c in candidates]}: pass "
-                            f"--safety_preset=PATH (see configs/safety/bowl.yaml for the fields)")
+                            f"--safety_preset=PATH (see safety_layer/configs/safety/bowl.yaml for the fields)")
 
 
 def _lerobot_frames(observation: dict) -> dict[str, np.ndarray]:

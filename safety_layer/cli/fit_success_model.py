@@ -1,6 +1,6 @@
 """Fit the ER3 success model from a LeRobot dataset's start states and episode outcomes.
 
-    uv run safety-fit-success-model --config_path=configs/safety/fit_success_model_bowl.yaml \
+    uv run safety-fit-success-model --config_path=safety_layer/configs/safety/fit_success_model_bowl.yaml \
         --dataset.repo_id=local/bowl_policy_nominal --dataset.root=datasets/bowl_policy_nominal \
         --output_dir=outputs/success_model
 """
@@ -38,7 +38,7 @@ def fit(cfg: FitSuccessModelConfig) -> Path:
         raise ValueError("--dataset.root=PATH is required (a local LeRobotDataset)")
     if not cfg.ee_pos_state_indices:
         raise ValueError("--ee_pos_state_indices is required, e.g. '[0,1,2]', or pass "
-                         "--config_path=configs/safety/fit_success_model_bowl.yaml")
+                         "--config_path=safety_layer/configs/safety/fit_success_model_bowl.yaml")
     model = SuccessModel.from_dataset(cfg.dataset.repo_id, cfg.dataset.root, cfg.ee_pos_state_indices,
                                       max_components=cfg.max_components, seed=cfg.seed,
                                       state_key=cfg.state_key, success_key=cfg.success_key)

@@ -2,7 +2,7 @@
 
     uv run safety-train-detector --dataset.repo_id=local/bowl_nominal --dataset.root=datasets/bowl_nominal \
         --val.repo_id=local/bowl_val --val.root=datasets/bowl_val --output_dir=outputs/detector \
-        [--config_path=configs/detector/cpu-small.yaml] \
+        [--config_path=safety_layer/configs/detector/cpu-small.yaml] \
         [--camera_keys='[observation.images.wrist,observation.images.scene]']   # one detector per camera
         [--motion.camera_key=observation.images.scene]    # + a temporal member on the fixed camera
         [--sharpness.camera_key=observation.images.wrist]  # + a blur check on the wrist camera

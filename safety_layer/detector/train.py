@@ -157,7 +157,7 @@ class TrainDetectorConfig:
     # How several members' scores are judged together (`MultiCameraDetector`): `max_ratio` divides each
     # by its own 1 % nominal quantile; `min_p` ranks each among its own calibration scores (a conformal
     # p-value), which puts the members in the same units over their whole range; `rank_ratio` ranks below
-    # that quantile and divides from it on (configs/detector/cpu-small.yaml's choice).
+    # that quantile and divides from it on (safety_layer/configs/detector/cpu-small.yaml's choice).
     combination: str = "max_ratio"
     output_dir: str = "outputs/detector"
     backbone: BackboneConfig = field(default_factory=BackboneConfig)

@@ -70,18 +70,18 @@ def test_training_without_a_nominal_dataset_fails_clearly():
 
 
 def test_presets_parse_with_draccus():
-    cfg = draccus.parse(TrainDetectorConfig, config_path="configs/detector/cpu-small.yaml", args=["--dino.epochs=3"])
+    cfg = draccus.parse(TrainDetectorConfig, config_path="safety_layer/configs/detector/cpu-small.yaml", args=["--dino.epochs=3"])
     assert cfg.backbone.arch == "resnet18" and cfg.backbone.init == "random" and cfg.dino.epochs == 3
     assert cfg.camera_rois == {"observation.images.scene": [0.5, 0.0, 1.0, 1.0]}
     assert cfg.sparse_scaling_cameras == ["observation.images.wrist"]
     assert cfg.combination == "rank_ratio" and cfg.threshold.calibration_fraction > 0
-    bowl = draccus.parse(TrainDetectorConfig, config_path="configs/detector/cpu-small-bowl.yaml", args=[])
+    bowl = draccus.parse(TrainDetectorConfig, config_path="safety_layer/configs/detector/cpu-small-bowl.yaml", args=[])
     assert bowl.camera_keys == ["observation.images.wrist", "observation.images.scene"]
     assert bowl.motion.state_key == "observation.state" and bowl.motion.state_indices == [0, 1, 2, 6]
     assert bowl.sharpness.camera_key == "observation.images.wrist"
     # Everything else is cpu-small's.
     assert replace(bowl, camera_keys=None, motion=cfg.motion, sharpness=cfg.sharpness) == replace(cfg, dino=bowl.dino)
-    paper = draccus.parse(TrainDetectorConfig, config_path="configs/detector/paper.yaml", args=[])
+    paper = draccus.parse(TrainDetectorConfig, config_path="safety_layer/configs/detector/paper.yaml", args=[])
     assert paper.backbone.arch == "resnet50" and paper.dino.output_dim == 65536
     assert paper.dino.warmup_teacher_temp != paper.dino.teacher_temp
 

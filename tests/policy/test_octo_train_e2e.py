@@ -2,14 +2,15 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
 from lerobot.policies.factory import make_pre_post_processors
 from octo_fixtures import ACTION_DIM, make_bowl_dataset, raw_observation
 
-PRESET = Path(__file__).resolve().parents[2] / "configs" / "policy" / "octo-cpu-small.yaml"
+from safety_layer.configs import preset_dir
+
+PRESET = preset_dir("policy") / "octo-cpu-small.yaml"
 
 
 @pytest.mark.slow

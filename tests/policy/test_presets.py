@@ -1,13 +1,14 @@
-"""The lerobot-train presets in configs/policy parse into the intended TrainPipelineConfig."""
+"""The lerobot-train presets in safety_layer/configs/policy parse into the intended TrainPipelineConfig."""
 
-from pathlib import Path
 
 import draccus
 import pytest
 from lerobot.configs.train import TrainPipelineConfig
 from lerobot.utils.import_utils import register_third_party_plugins
 
-PRESETS = Path(__file__).resolve().parents[2] / "configs" / "policy"
+from safety_layer.configs import preset_dir
+
+PRESETS = preset_dir("policy")
 
 
 @pytest.mark.parametrize(

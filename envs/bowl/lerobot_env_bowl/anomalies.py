@@ -16,6 +16,7 @@ import inspect
 import math
 import os
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -430,9 +431,9 @@ def _accepted_params(cls) -> list[str]:
 
 
 def suite_dirs() -> list[Path]:
-    """Where suite YAMLs are looked up: $BOWL_SUITES_DIR, ./eval/suites, and the repo's eval/suites."""
+    """Where suite YAMLs are looked up: $BOWL_SUITES_DIR, then the suites shipped with this package."""
     dirs = [Path(p) for p in os.environ.get("BOWL_SUITES_DIR", "").split(os.pathsep) if p]
-    dirs += [Path.cwd() / "eval/suites", Path(__file__).resolve().parents[3] / "eval/suites"]
+    dirs.append(Path(str(files("lerobot_env_bowl") / "suites")))
     return [d for d in dict.fromkeys(dirs) if d.is_dir()]
 
 

@@ -20,7 +20,7 @@ class BowlEnvConfig(EnvConfig):
     episode_length: int = 200
     image_size: int = 128
     render_size: int = 256
-    # An anomaly suite (name in eval/suites or a YAML path) or comma-separated injector names; None = nominal.
+    # An anomaly suite (name of a suite shipped in lerobot_env_bowl/suites, or a YAML path) or comma-separated injector names; None = nominal.
     anomalies: str | None = None
     # "train" phrasings, or "heldout" ones never used in recorded data (to test instruction generalisation).
     phrasings: str = "train"

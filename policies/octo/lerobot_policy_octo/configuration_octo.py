@@ -14,7 +14,7 @@ class OctoConfig(PreTrainedConfig):
     """Sizes and training settings of an Octo-style diffusion transformer policy.
 
     Defaults are the ``cpu-small`` preset (trainable on a laptop CPU within an hour);
-    ``configs/policy/octo-small.yaml`` scales it to Octo-Small (12 layers, width 384, 6 heads).
+    ``safety_layer/configs/policy/octo-small.yaml`` scales it to Octo-Small (12 layers, width 384, 6 heads).
 
     Token layout (Octo, block-wise causal): ``[task tokens] + [obs tokens(t), readout(t)]`` for
     each step t of the ``n_obs_steps`` history window.

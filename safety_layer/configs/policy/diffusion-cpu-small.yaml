@@ -2,7 +2,7 @@
 # policy type for the safety-layer evaluation. No pretrained backbone (no download offline).
 # It has no language input: with the target colour varying per episode it can only guess the bowl,
 # so for nominal success train it on one colour's episodes (--dataset.episodes=[...]).
-#   uv run lerobot-train --config_path=configs/policy/diffusion-cpu-small.yaml \
+#   uv run lerobot-train --config_path=safety_layer/configs/policy/diffusion-cpu-small.yaml \
 #       --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert
 dataset:
   repo_id: local/bowl_expert

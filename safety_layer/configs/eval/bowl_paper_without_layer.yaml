@@ -1,5 +1,5 @@
 # Table IV, row 2: the paper's anomaly suite, without detection and recovery.
-# uv run safety-eval --config_path=configs/eval/bowl_paper_without_layer.yaml --policy.path=CKPT --output_dir=OUT
+# uv run safety-eval --config_path=safety_layer/configs/eval/bowl_paper_without_layer.yaml --policy.path=CKPT --output_dir=OUT
 env:
   type: bowl
 eval:

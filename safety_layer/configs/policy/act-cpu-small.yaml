@@ -4,7 +4,7 @@
 # Only the wrist camera and the state are inputs (a ResNet-18 per camera dominates CPU time).
 # It has no language input: with the target colour varying per episode it could only guess the bowl,
 # so it is trained on the blue-bowl episodes and evaluated with --env.target_colour=blue.
-#   uv run lerobot-train --config_path=configs/policy/act-cpu-small.yaml
+#   uv run lerobot-train --config_path=safety_layer/configs/policy/act-cpu-small.yaml
 dataset:
   repo_id: local/bowl_expert
   root: datasets/bowl_expert

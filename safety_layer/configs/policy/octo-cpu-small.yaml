@@ -1,5 +1,5 @@
 # Octo cpu-small: trains on a 2-core CPU in under an hour (lerobot-train TrainPipelineConfig).
-#   uv run lerobot-train --config_path=configs/policy/octo-cpu-small.yaml \
+#   uv run lerobot-train --config_path=safety_layer/configs/policy/octo-cpu-small.yaml \
 #       --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert
 # output_dir must not exist yet; pass --output_dir=... for a second run.
 dataset:

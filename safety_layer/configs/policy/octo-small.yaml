@@ -1,5 +1,5 @@
 # Octo-Small sizes (12 layers, width 384, 6 heads, MLP 1536; SmallStem 32-96-192-384) for a GPU.
-#   uv run lerobot-train --config_path=configs/policy/octo-small.yaml \
+#   uv run lerobot-train --config_path=safety_layer/configs/policy/octo-small.yaml \
 #       --dataset.repo_id=local/bowl_expert --dataset.root=datasets/bowl_expert
 # The wrist camera is tokenised at 128x128 (8x8 tokens, as Octo's wrist tokenizer), the scene too.
 dataset:

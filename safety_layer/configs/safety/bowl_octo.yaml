@@ -1,5 +1,5 @@
-# Safety-layer preset for octo on the bowl scene: safety-eval picks configs/safety/<env.type>_<policy.type>.yaml
-# over configs/safety/<env.type>.yaml. Everything is bowl.yaml's except what is set below.
+# Safety-layer preset for octo on the bowl scene: safety-eval picks safety_layer/configs/safety/<env.type>_<policy.type>.yaml
+# over safety_layer/configs/safety/<env.type>.yaml. Everything is bowl.yaml's except what is set below.
 <<: !include bowl.yaml
 # Score every second frame while nothing is amiss (every frame once one is over threshold). Octo's step
 # (17-28 ms) is about what the four-member detector costs a frame, so at every frame the layer added
