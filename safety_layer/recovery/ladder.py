@@ -1,12 +1,12 @@
 """The recovery ladder of Alg. 2: ER1 hold still, ER2 perturb, ER3 restart from a success-model pose.
 
-It fixes what the authors' ladder got wrong (paper-code.md §2.5): every recovery step is a control
-step that counts against the episode budget, ER2 is a Gaussian offset in a random signed direction,
-targets are clipped to the workspace, stages escalate while the anomaly persists, and ER3 resets are
-capped, after which the layer gives up and holds still until the alarm has been clear for `settle_s`
-(then it hands back, as after any stage; `resume_after_give_up=False` holds still for the rest of the
-episode instead). Motions are relative end-effector translations computed from the observed state and
-bounded per step, so no simulator internals are needed and a real arm is driven the same way.
+It fixes what the authors' ladder got wrong (docs/decisions/0009-recovery-ladder.md): every recovery
+step is a control step that counts against the episode budget, ER2 is a Gaussian offset in a random
+signed direction, targets are clipped to the workspace, stages escalate while the anomaly persists, and
+ER3 resets are capped, after which the layer gives up and holds still until the alarm has been clear
+for `settle_s` (then it hands back, as after any stage; `resume_after_give_up=False` holds still for the
+rest of the episode instead). Motions are relative end-effector translations computed from the observed
+state and bounded per step, so no simulator internals are needed and a real arm is driven the same way.
 
 Each stage runs to completion (ER1's pause, or a move plus `settle_s` of stillness) and is then
 judged on the debounced alarm: clear -> hand control back (the policy is reset, as its queued plan
@@ -40,9 +40,6 @@ class RobotLayoutConfig:
 @dataclass
 class RecoveryConfig:
     er1_hold_s: float = 4.5
-    # ER1 ends early once the alarm has been clear this long (0: always hold er1_hold_s, as the paper's
-    # pause does). A transient anomaly that passes after 1 s then costs ~1.5 s of budget, not 4.5.
-    er1_release_after_clear_s: float = 0.0
     er2_sigma_d: float = 0.02
     # After a move, hold this long so the detector judges the new view over a few frames.
     settle_s: float = 0.5
@@ -55,17 +52,12 @@ class RecoveryConfig:
     # outlasts the ladder (a bowl taken away for longer than the recovery takes) is then not the end of
     # the episode. False: hold still until the episode ends.
     resume_after_give_up: bool = True
-    # An alarm this soon after a hand-back is the same anomaly back (the policy returned to the view the
-    # last stage moved away from): the ladder goes on from the stage after the one that cleared it
-    # instead of starting again at ER1. 0 starts every alarm at ER1.
-    recurrence_s: float = 0.0
     # When ER1 or ER2 clears the anomaly, first move to a start pose drawn from the success model (as ER3
     # does), then hand back with the policy reset. For policies that resume poorly from where they were
     # stopped: octo succeeded in 14 of 33 paper-suite episodes handed back in place after ER1/ER2, and
     # in 61 of 72 that went through an ER3 reset (ACT: 39/46 and 87/93); with this on, octo's success
-    # under the paper suite rose from 67 % to 73 % (eval/results/octo/base_hand_back_from_start/
-    # against base/). An alarm at the start pose escalates as if the stage had not cleared. Needs a
-    # success model.
+    # under the paper suite rose from 67 % to 73 % (docs/decisions/0009-recovery-ladder.md). An alarm at
+    # the start pose escalates as if the stage had not cleared. Needs a success model.
     hand_back_from_start: bool = False
     seed: int = 0
 
@@ -84,12 +76,14 @@ RECOVERY_STAGES = (Stage.ER1, Stage.ER2, Stage.ER3, Stage.GIVE_UP)
 
 @dataclass
 class LadderDecision:
-    """What the ladder wants this step. `translation is None` means the policy drives."""
+    """What the ladder wants this step. `translation is None` means the policy drives; `started`: `stage`
+    began on this step (an attempt of it is counted); `event`: the decision in words, for display."""
 
     stage: Stage
     translation: np.ndarray | None
     event: str = ""
     reset_policy: bool = False
+    started: bool = False
 
 
 class RecoveryLadder:
@@ -124,12 +118,9 @@ class RecoveryLadder:
             self.rng = np.random.default_rng([self.config.seed, episode_seed])
         self.stage = Stage.NONE
         self.resets_used = 0
-        self._last_cleared: Stage | None = None  # the stage that last handed back in this episode
-        self._steps_since_hand_back = 0
         self._target: np.ndarray | None = None
         self._move_steps_left = 0
         self._hold_steps_left = 0
-        self._clear_steps = 0  # consecutive steps without an alarm during ER1's pause
         self._returning = False  # the stage cleared; moving to a start pose before handing back
 
     @property
@@ -149,7 +140,6 @@ class RecoveryLadder:
         if stage == Stage.ER1:
             self._target, self._move_steps_left = None, 0
             self._hold_steps_left = self._steps(self.config.er1_hold_s)
-            self._clear_steps = 0
             return f"ER1: hold still for {self._hold_steps_left} steps"
         if stage == Stage.ER2:
             offset = self.rng.normal(0.0, self.config.er2_sigma_d, size=len(ee_pos))
@@ -185,30 +175,20 @@ class RecoveryLadder:
         bound = self.layout.max_translation_per_step
         return np.clip(error, -bound, bound)
 
-    def step(self, ee_pos: np.ndarray, alarm: bool, recurring: bool = False) -> LadderDecision:
-        """`recurring`: an alarm that is the same anomaly back whenever a stage has handed back in this
-        episode, however long ago (the release check's: the policy has come back to let go where it was
-        stopped), so it goes on from the next stage as `recurrence_s` does."""
+    def step(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
         ee_pos = np.asarray(ee_pos, dtype=np.float64)
         if self.stage == Stage.GIVE_UP:
             return self._given_up(ee_pos, alarm)
         if self.stage == Stage.NONE:
             if not alarm:
-                self._steps_since_hand_back += 1
                 return LadderDecision(Stage.NONE, None)
-            recurs = self._last_cleared is not None and (
-                recurring or self._steps_since_hand_back < round(self.config.recurrence_s * self.layout.fps))
-            if recurs:
-                event = (f"anomaly back {self._steps_since_hand_back} steps after {self._last_cleared.name} "
-                         "handed back -> " + self._start(self._next_stage(self._last_cleared), ee_pos))
-            else:
-                event = "anomaly -> " + self._start(Stage.ER1, ee_pos)
-            return LadderDecision(self.stage, self._motion(ee_pos), event)
+            event = "anomaly -> " + self._start(Stage.ER1, ee_pos)
+            return LadderDecision(self.stage, self._motion(ee_pos), event, started=True)
 
         motion = self._motion(ee_pos)
         if self._move_steps_left > 0:
             return LadderDecision(self.stage, motion)
-        if self._hold_steps_left > 0 and not self._pause_cleared_early(alarm):
+        if self._hold_steps_left > 0:
             self._hold_steps_left -= 1
             return LadderDecision(self.stage, np.zeros_like(ee_pos))
         # The stage has finished: judge it on the current alarm.
@@ -222,29 +202,18 @@ class RecoveryLadder:
                                   f"{np.round(target, 3).tolist()} before handing back")
         if not alarm:
             self.cleared[finished] += 1
-            self._hand_back(finished)
+            self.stage = Stage.NONE
             return LadderDecision(Stage.NONE, None, f"{finished.name} cleared the anomaly: hand back to policy",
                                   reset_policy=True)
         event = f"{finished.name} did not clear the anomaly -> " + self._start(self._next_stage(finished), ee_pos)
-        return LadderDecision(self.stage, self._motion(ee_pos), event, reset_policy=reset_policy)
-
-    def _pause_cleared_early(self, alarm: bool) -> bool:
-        """True when ER1's pause may end now: the alarm has been clear for er1_release_after_clear_s."""
-        if self.stage != Stage.ER1 or self._returning or self.config.er1_release_after_clear_s <= 0:
-            return False
-        self._clear_steps = 0 if alarm else self._clear_steps + 1
-        return self._clear_steps >= self._steps(self.config.er1_release_after_clear_s)
+        return LadderDecision(self.stage, self._motion(ee_pos), event, reset_policy=reset_policy, started=True)
 
     def _next_stage(self, stage: Stage) -> Stage:
-        """The stage to try after `stage` did not (lastingly) clear the anomaly."""
+        """The stage to try after `stage` did not clear the anomaly."""
         if stage == Stage.ER1:
             return Stage.ER2
         # ER2, ER3 or a give-up; the reset budget is per episode, so it may be spent by an earlier anomaly
         return Stage.ER3 if self.resets_used < self.config.max_resets else Stage.GIVE_UP
-
-    def _hand_back(self, stage: Stage) -> None:
-        self.stage = Stage.NONE
-        self._last_cleared, self._steps_since_hand_back = stage, 0
 
     def _given_up(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
         """Holds still; hands back once the alarm has been clear for settle_s (if configured to)."""
@@ -256,6 +225,6 @@ class RecoveryLadder:
             self._hold_steps_left -= 1
             return hold
         self.cleared[Stage.GIVE_UP] += 1
-        self._hand_back(Stage.GIVE_UP)
+        self.stage = Stage.NONE
         return LadderDecision(Stage.NONE, None, "the anomaly cleared after giving up: hand back to policy",
                               reset_policy=True)

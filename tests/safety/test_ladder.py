@@ -36,7 +36,7 @@ def test_escalation_order_and_give_up_when_anomaly_persists(layout, success_mode
     cfg = RecoveryConfig(er1_hold_s=1.0, max_resets=2)
     ladder = RecoveryLadder(cfg, layout, success_model)
     decisions, trajectory = _run(ladder, [True] * 200)
-    order = [d.stage for d in decisions if "->" in d.event]  # one event per stage start
+    order = [d.stage for d in decisions if d.started]
     assert order == [Stage.ER1, Stage.ER2, Stage.ER3, Stage.ER3, Stage.GIVE_UP]
     # ER3 moved twice (two targets), then nothing moves any more
     assert ladder.attempts == {Stage.ER1: 1, Stage.ER2: 1, Stage.ER3: 2, Stage.GIVE_UP: 1}
@@ -62,7 +62,7 @@ def test_after_giving_up_it_hands_back_once_the_alarm_stays_clear(layout, succes
     assert np.allclose(trajectory, START)  # holding still throughout
     # The ER3 budget is per episode: a second anomaly goes ER1 -> ER2 -> give up, with no further reset.
     decisions, _ = _run(ladder, [True] * 60)
-    assert [d.stage for d in decisions if "->" in d.event] == [Stage.ER1, Stage.ER2, Stage.GIVE_UP]
+    assert [d.stage for d in decisions if d.started] == [Stage.ER1, Stage.ER2, Stage.GIVE_UP]
     assert ladder.attempts[Stage.ER3] == 1 and ladder.resets_used == 1
 
 
@@ -87,45 +87,6 @@ def test_hand_back_when_anomaly_clears_after_er1(layout, success_model):
     assert "ER1 cleared" in decisions[14].event
     assert ladder.cleared[Stage.ER1] == 1 and ladder.attempts[Stage.ER2] == 0
     assert np.allclose(trajectory, START)  # ER1 never moves
-
-
-@pytest.mark.parametrize("recurrence_s, second_start", [(0.0, Stage.ER1), (1.0, Stage.ER2)])
-def test_an_alarm_soon_after_a_hand_back_goes_on_to_the_next_stage(layout, success_model, recurrence_s,
-                                                                     second_start):
-    cfg = RecoveryConfig(er1_hold_s=1.0, max_resets=1, recurrence_s=recurrence_s)
-    ladder = RecoveryLadder(cfg, layout, success_model)
-    # ER1 (1 + 10 steps) clears and hands back at step 11; the alarm is back 5 steps (0.5 s) later.
-    decisions, _ = _run(ladder, [True] * 3 + [False] * 14 + [True] * 3)
-    hand_back = next(i for i, d in enumerate(decisions) if "ER1 cleared" in d.event)
-    starts = [d for d in decisions[hand_back:] if "->" in d.event]
-    assert len(starts) == 1 and starts[0].stage == second_start
-    if recurrence_s:
-        assert "anomaly back 5 steps after ER1 handed back" in starts[0].event
-    # An alarm later than recurrence_s after a hand-back starts at ER1 again.
-    ladder.reset()
-    _run(ladder, [True] * 3 + [False] * 11)
-    decisions, _ = _run(ladder, [False] * 15 + [True])
-    assert decisions[-1].stage == Stage.ER1
-
-
-def test_er1_ends_early_once_the_alarm_has_stayed_clear(layout, success_model):
-    cfg = RecoveryConfig(er1_hold_s=4.5, er1_release_after_clear_s=0.5, max_resets=1)
-    ladder = RecoveryLadder(cfg, layout, success_model)
-    # Alarm at step 0; a clear spell of 3 steps is broken by an alarm, then 5 clear steps end the pause.
-    decisions, _ = _run(ladder, [True] * 2 + [False] * 3 + [True] + [False] * 10)
-    stages = [d.stage for d in decisions]
-    assert stages[:10] == [Stage.ER1] * 10 and stages[10] == Stage.NONE
-    assert "ER1 cleared" in decisions[10].event and decisions[10].reset_policy
-    assert ladder.cleared[Stage.ER1] == 1 and ladder.attempts[Stage.ER2] == 0
-    # Without the option the pause runs its full 45 steps on the same alarms.
-    ladder = RecoveryLadder(RecoveryConfig(er1_hold_s=4.5, max_resets=1), layout, success_model)
-    decisions, _ = _run(ladder, [True] * 2 + [False] * 50)
-    assert [d.stage for d in decisions].index(Stage.NONE) == 46
-    # An alarm that never clears still escalates after er1_hold_s.
-    ladder = RecoveryLadder(cfg, layout, success_model)
-    decisions, _ = _run(ladder, [True] * 50)
-    assert [d.stage for d in decisions if "->" in d.event][:2] == [Stage.ER1, Stage.ER2]
-    assert sum(d.stage == Stage.ER1 for d in decisions) == 46
 
 
 def test_er2_offset_then_er3_reaches_a_success_sample(layout, success_model):
