@@ -12,8 +12,10 @@ _PUBLIC = {
     "load_detector": "safety_layer.detector",
     "GripperMajorityFilter": "safety_layer.gripper",
     "SafetyLayer": "safety_layer.layer",
-    "SafetyLayerConfig": "safety_layer.layer",
-    "SafetyMonitor": "safety_layer.layer",
+    "SafetyLayerConfig": "safety_layer.layer_config",
+    "SafetyMonitor": "safety_layer.monitor",
+    "StepRecord": "safety_layer.step_record",
+    "resolve_preset": "safety_layer.evaluation.preset",
     "RecoveryLadder": "safety_layer.recovery",
     "SuccessModel": "safety_layer.recovery",
 }

@@ -1,11 +1,11 @@
-"""The safety layer as LeRobot processor steps, the upstream shape for safety features (lerobot-0.6.md §6).
+"""The safety layer as LeRobot processor steps, the form LeRobot 0.6 pipelines take per-step features in.
 
 - `GripperFilterProcessorStep`: the majority filter alone, for any action pipeline.
 - `SafetyObservationProcessorStep` + `SafetyActionProcessorStep`: a stateful pair sharing one
   `SafetyMonitor`. Put the observation step in the env preprocessor (it sees the unnormalized
   observation and judges the frame) and the action step in the env postprocessor (it replaces the
   unnormalized policy action with the monitor's decision). LeRobot has no observation channel into
-  the postprocessor (§4.6), hence the shared monitor. In this form the policy is always queried; its
+  the postprocessor, hence the shared monitor. In this form the policy is always queried; its
   action is simply overridden while the ladder or the fail-safe holds the arm, and ER3's policy reset
   reaches the policy through `SafetyMonitor.on_policy_reset`.
 
@@ -20,7 +20,7 @@ from lerobot.configs import PipelineFeatureType, PolicyFeature
 from lerobot.processor import ActionProcessorStep, ObservationProcessorStep
 
 from safety_layer.gripper import GripperFilterConfig, GripperMajorityFilter
-from safety_layer.layer import SafetyMonitor
+from safety_layer.monitor import SafetyMonitor
 
 
 @dataclass

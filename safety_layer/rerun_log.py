@@ -15,7 +15,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from safety_layer.layer import StepRecord
+from safety_layer.step_record import StepRecord
 
 CAMERA_ROOT = "camera"
 
@@ -32,8 +32,7 @@ def make_blueprint(camera_keys: list[str]) -> rrb.Blueprint:
             rrb.Vertical(*cameras, rrb.TextLogView(origin="events", name="decisions")),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="anomaly score vs threshold",
-                                   contents=["safety/score", "safety/threshold", "safety/camera_score/**",
-                                             "safety/release_ratio"]),
+                                   contents=["safety/score", "safety/threshold", "safety/camera_score/**"]),
                 rrb.TimeSeriesView(name="alarm, recovery stage, ground truth",
                                    contents=["safety/anomaly", "safety/recovery_stage", "env/anomaly"]),
                 rrb.TimeSeriesView(name="action: policy vs executed", contents=["action/**"]),
@@ -59,7 +58,6 @@ class EpisodeRecorder:
         static = {
             "safety/score": rr.SeriesLines(names="score", colors=[230, 120, 20]),
             "safety/threshold": rr.SeriesLines(names="threshold", colors=[200, 30, 30]),
-            "safety/release_ratio": rr.SeriesPoints(names="release check (score / level)", colors=[40, 110, 220]),
             "safety/anomaly": rr.SeriesLines(names="alarm"),
             "safety/recovery_stage": rr.SeriesLines(names="stage (0 none, 1 ER1, 2 ER2, 3 ER3, 4 give up)"),
             "env/anomaly": rr.SeriesLines(names="ground-truth anomaly"),
@@ -85,8 +83,6 @@ class EpisodeRecorder:
             rec.log(f"safety/camera_score/{key.rsplit('.', 1)[-1]}", rr.Scalars(score))
         if not math.isnan(record.threshold):
             rec.log("safety/threshold", rr.Scalars(record.threshold))
-        if not math.isnan(record.release_ratio):
-            rec.log("safety/release_ratio", rr.Scalars(record.release_ratio))
         rec.log("safety/anomaly", rr.Scalars(float(record.anomaly)))
         rec.log("safety/recovery_stage", rr.Scalars(float(record.stage)))
         if record.policy_action is not None:
@@ -97,14 +93,14 @@ class EpisodeRecorder:
         rec.log("gripper/filtered", rr.Scalars(record.gripper_filtered))
         if env_anomaly is not None:
             rec.log("env/anomaly", rr.Scalars(float(env_anomaly)))
-        text = f"[{record.stage_name}] {record.event}"
+        text = f"[{record.stage.name}] {record.event}"
         if not math.isnan(record.score):
             text += f" | score {record.score:.3f} vs {record.threshold:.3f}"
             if record.camera_scores:
                 text += " (" + ", ".join(f"{k.rsplit('.', 1)[-1]} {v:.3f}" for k, v in record.camera_scores.items()) + ")"
         if env_anomaly:
             text += f" | ground truth: {env_anomaly_type or 'anomaly'}"
-        level = rr.TextLogLevel.WARN if (record.fail_safe or record.stage) else rr.TextLogLevel.INFO
+        level = rr.TextLogLevel.WARN if (record.fail_safe is not None or record.stage) else rr.TextLogLevel.INFO
         rec.log("events", rr.TextLog(text, level=level))
 
     def close(self) -> None:

@@ -5,13 +5,20 @@ import pytest
 import torch
 
 from safety_layer.detector.debounce import NofMDebounce
+from safety_layer.detector.scorer import AnomalyScorer
 from safety_layer.recovery.ladder import RobotLayoutConfig
 
 torch.set_num_threads(1)
 
 
-class BrightnessScorer:
+class BrightnessScorer(AnomalyScorer):
     """A real (if simple) anomaly scorer: darkness of the frame, so a black occluder scores high."""
+
+    # Plain attributes in place of the interface's properties, so a test can set them.
+    threshold: float = 0.5
+    start_threshold: float | None = None
+    state_keys: tuple[str, ...] = ()
+    kind = "frame"  # as a MultiCameraDetector member: one frame at a time, named by its camera
 
     def __init__(self, camera_key: str = "observation.images.wrist", threshold: float = 0.5,
                  debounce_n: int = 2, debounce_m: int = 2):
@@ -21,6 +28,10 @@ class BrightnessScorer:
     @property
     def camera_keys(self) -> tuple[str, ...]:
         return (self.camera_key,)
+
+    @property
+    def history_keys(self) -> tuple[str, ...]:
+        return (*self.camera_keys, *self.state_keys)
 
     def score(self, frames: np.ndarray) -> np.ndarray:
         assert frames.dtype == np.uint8 and frames.ndim == 4 and frames.shape[-1] == 3

@@ -9,10 +9,13 @@ import torch
 from conftest import BrightnessScorer
 from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
-from safety_layer.cli.eval import episode_metrics, paired_comparison, safety_metrics
 from safety_layer.detector import MultiCameraDetector
-from safety_layer.layer import SafetyLayer, SafetyLayerConfig
+from safety_layer.evaluation.metrics import episode_metrics, safety_metrics
+from safety_layer.evaluation.stats import paired_comparison
+from safety_layer.layer import SafetyLayer
+from safety_layer.layer_config import SafetyLayerConfig
 from safety_layer.recovery.ladder import RecoveryConfig, Stage
+from safety_layer.step_record import AlarmSource, Decision, FailSafe, Release
 
 
 def make_layer(detector=None, detection=True, policy=None, **cfg):
@@ -34,7 +37,8 @@ def test_nominal_step_executes_policy_action_with_filtered_gripper(obs):
     layer.reset()
     action = layer.select_action(obs)
     rec = layer.records[-1]
-    assert action.shape == (1, 4) and not rec.fail_safe and rec.stage == Stage.NONE
+    assert action.shape == (1, 4) and rec.fail_safe is None and rec.stage == Stage.NONE
+    assert rec.decision == Decision.POLICY_ACTION and rec.alarm_source == AlarmSource.NONE
     np.testing.assert_allclose(action[0, :3].numpy(), rec.policy_action[:3], rtol=1e-6)
     assert rec.gripper_raw == 0.0 and rec.gripper_filtered == 0.0 and 0 <= rec.score < 0.9
 
@@ -54,7 +58,8 @@ def test_fail_safe_when_the_frame_cannot_be_judged(obs, corrupt, reason, concurr
     corrupt(obs)
     action = layer.select_action(obs)
     rec = layer.records[-1]
-    assert reason in rec.fail_safe and "hold still" in rec.event
+    assert rec.fail_safe == FailSafe.BAD_OBSERVATION and reason in rec.fail_safe_detail
+    assert rec.decision == Decision.HOLD and "hold still" in rec.event
     assert rec.policy_action is None  # no policy action was executed or recorded
     assert action.tolist() == [[0.0, 0.0, 0.0, 1.0]]
 
@@ -70,15 +75,15 @@ class SlowScorer(BrightnessScorer):
         return super().score(frames)
 
 
-@pytest.mark.parametrize("detector, reason", [
-    (RaisingScorer(), "detector raised RuntimeError: camera buffer is stale"),
-    (SlowScorer(), "over the 10 ms budget"),
+@pytest.mark.parametrize("detector, kind, reason", [
+    (RaisingScorer(), FailSafe.DETECTOR_ERROR, "detector raised RuntimeError: camera buffer is stale"),
+    (SlowScorer(), FailSafe.DETECTOR_TOO_SLOW, "over the 10 ms budget"),
 ])
-def test_fail_safe_on_detector_exception_and_latency(obs, detector, reason):
+def test_fail_safe_on_detector_exception_and_latency(obs, detector, kind, reason):
     layer = make_layer(detector, detector_latency_budget_s=0.01)
     layer.reset()
     action = layer.select_action(obs)
-    assert reason in layer.records[-1].fail_safe
+    assert layer.records[-1].fail_safe == kind and reason in layer.records[-1].fail_safe_detail
     assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
 
 
@@ -91,7 +96,8 @@ def test_fail_safe_on_nan_policy_action_with_and_without_detection(obs):
         layer.reset()
         action = layer.select_action(obs)
         rec = layer.records[-1]
-        assert rec.fail_safe == "policy emitted a non-finite action"
+        assert rec.fail_safe == FailSafe.BAD_POLICY_ACTION
+        assert rec.fail_safe_detail == "policy emitted a non-finite action"
         assert np.isnan(rec.policy_action[1]) and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
 
 
@@ -111,7 +117,7 @@ def test_concurrent_detection_overlaps_scoring_with_the_policy_and_decides_the_s
         run_episode(layer, env, seed=0, max_steps=12)
         layer.close()
         step_s[concurrent] = np.median([r.step_s for r in layer.records if r.policy_action is not None])
-        decisions[concurrent] = [(r.stage_name, r.executed_action) for r in layer.records]
+        decisions[concurrent] = [(r.stage.name, r.executed_action) for r in layer.records]
     assert decisions[True] == decisions[False]
     assert step_s[False] > 0.095  # 50 ms scoring, then 50 ms policy
     assert step_s[True] < 0.085  # both at once
@@ -140,14 +146,14 @@ def test_occluder_triggers_er1_then_the_episode_succeeds():
     layer = make_layer(BrightnessScorer(threshold=0.9))
     env = ReachEnv(anomalies="occluder", occluder_start=2, occluder_steps=6)
     assert run_episode(layer, env, seed=0, max_steps=40)
-    stages = [r.stage_name for r in layer.records]
+    stages = [r.stage.name for r in layer.records]
     first_alarm = next(i for i, r in enumerate(layer.records) if r.anomaly)
     assert first_alarm == 3  # occluded from step 2, 2-of-2 debounce -> alarm on the 2nd dark frame
     assert stages[first_alarm] == "ER1" and "ER2" not in stages
     assert any("ER1 cleared" in r.event for r in layer.records)
     assert layer.monitor.ladder.attempts[Stage.ER1] == 1 and layer.monitor.ladder.cleared[Stage.ER1] == 1
     # while ER1 held, the executed actions were zero motion although the policy wanted to move
-    held = [r for r in layer.records if r.stage_name == "ER1"]
+    held = [r for r in layer.records if r.stage.name == "ER1"]
     assert all(r.executed_action[:3] == [0.0, 0.0, 0.0] and r.policy_action is None for r in held)
 
 
@@ -157,9 +163,31 @@ def test_recovery_steps_count_against_h_max():
     assert not run_episode(layer, env, seed=1, max_steps=20)
     recs = layer.records
     assert len(recs) == 20
-    assert all("budget h_max=12 spent" in r.fail_safe for r in recs[12:])
+    assert all(r.fail_safe == FailSafe.BUDGET_SPENT and "budget h_max=12 spent" in r.fail_safe_detail
+               for r in recs[12:])
     assert sum(r.stage != Stage.NONE for r in recs[:12]) + sum(r.policy_action is not None for r in recs[:12]) == 12
     assert all(r.executed_action[:3] == [0.0, 0.0, 0.0] for r in recs[12:])
+
+
+def test_a_fail_safe_during_a_recovery_is_not_counted_as_a_stage_run():
+    # The occluder raises the alarm on step 1 (2-of-2 debounce) and ER1 holds from there; on step 4 the
+    # wrist frame goes missing: a fail-safe hold while ER1 is the stage, which starts no stage.
+    layer = make_layer(BrightnessScorer(threshold=0.9))
+    env = ReachEnv(anomalies="occluder", occluder_start=0, occluder_steps=6)
+    env_obs, _ = env.reset(seed=0)
+    layer.reset()
+    for step in range(8):
+        obs = lerobot_obs(env_obs)
+        if step == 4:
+            obs.pop("observation.images.wrist")
+        env_obs, *_ = env.step(layer.select_action(obs)[0].numpy())
+    records = layer.records
+    assert records[1].stage == Stage.ER1 and records[1].stage_started
+    assert records[4].fail_safe == FailSafe.BAD_OBSERVATION and records[4].stage == Stage.ER1
+    assert not records[4].stage_started and records[4].decision == Decision.HOLD
+    n = len(records)
+    metrics = episode_metrics(records, [True] * n, {"occluder"}, [0.0] * n, False, 0, None, {}, [False] * n)
+    assert metrics["stages_run"] == ["ER1"] and metrics["fail_safe_steps"] == 1
 
 
 class CountingScorer(BrightnessScorer):
@@ -184,7 +212,7 @@ def test_detection_stride_scores_every_nth_idle_frame_and_every_frame_once_a_hit
     assert scored[:3] == [0, 3, 4] and 1 not in scored and 2 not in scored
     first_alarm = next(r.step for r in layer.records if r.anomaly)
     assert first_alarm == 4 and scored[2:] == list(range(4, len(layer.records)))
-    assert layer.records[first_alarm].stage_name == "ER1"
+    assert layer.records[first_alarm].stage.name == "ER1"
 
 
 class HistoryScorer(BrightnessScorer):
@@ -227,7 +255,7 @@ def test_a_detector_that_keeps_no_history_is_handed_no_skipped_frame_but_each_is
     layer.select_action(dict(obs))  # scored
     obs["observation.images.wrist"][0, 0, 0, 0] = float("nan")
     action = layer.select_action(obs)  # skipped, and not converted, but checked
-    assert "NaN" in layer.records[-1].fail_safe and layer.records[-1].policy_action is None
+    assert "NaN" in layer.records[-1].fail_safe_detail and layer.records[-1].policy_action is None
     assert action[0, :3].abs().sum() == 0.0 and np.isnan(layer.records[-1].score)
 
 
@@ -255,7 +283,7 @@ def test_detection_stride_still_holds_still_when_a_skipped_frame_is_missing(obs)
     layer.select_action(dict(obs))  # step 0 is scored
     obs.pop("observation.images.wrist")
     action = layer.select_action(obs)  # step 1 would be skipped
-    assert "missing camera" in layer.records[-1].fail_safe and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
+    assert "missing camera" in layer.records[-1].fail_safe_detail and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
 
 
 class SequenceScorer(BrightnessScorer):
@@ -267,22 +295,6 @@ class SequenceScorer(BrightnessScorer):
 
     def score(self, frames):
         return np.full(len(frames), next(self.scores), np.float32)
-
-
-@pytest.mark.parametrize("fraction, after_er1", [(1.0, "NONE"), (0.9, "ER2")])
-def test_while_recovering_a_score_under_the_threshold_but_over_the_clearing_level_keeps_it_recovering(
-        obs, fraction, after_er1):
-    # Threshold 0.9: two frames at 1.0 raise the alarm, then the score hovers at 0.85 (clearing level 0.81).
-    layer = make_layer(SequenceScorer([1.0, 1.0] + [0.85] * 30, threshold=0.9), clear_threshold_fraction=fraction)
-    layer.reset()
-    for _ in range(14):
-        layer.select_action(dict(obs))
-    stages = [r.stage_name for r in layer.records]
-    assert stages[:12] == ["NONE"] + ["ER1"] * 11  # the alarm's step, then er1_hold_s=1.0 at 10 fps
-    assert stages[12] == after_er1
-    assert layer.records[5].threshold == pytest.approx(0.9 * fraction)  # the level it was judged against
-    with pytest.raises(ValueError, match="clear_threshold_fraction must be in"):
-        SafetyLayerConfig(layout=LAYOUT, clear_threshold_fraction=0.0)
 
 
 def start_checked(scores, start_threshold=0.5):
@@ -300,8 +312,9 @@ def test_the_start_check_raises_the_alarm_on_the_first_frame_and_the_ladder_clea
     for _ in range(22):
         layer.select_action(dict(obs))
     records = layer.records
-    assert [r.stage_name for r in records] == ["ER1"] * 11 + ["NONE"] * 11
-    assert records[0].anomaly and records[0].event.startswith("start check (level 0.500): anomaly -> ER1")
+    assert [r.stage.name for r in records] == ["ER1"] * 11 + ["NONE"] * 11
+    assert records[0].anomaly and records[0].alarm_source == AlarmSource.START_CHECK and records[0].stage_started
+    assert records[0].event.startswith("start check (level 0.500): anomaly -> ER1")
     assert [r.threshold for r in (records[0], records[5], records[11])] == [0.5, 0.9, 0.9]
     assert records[11].policy_action is not None and not any(r.anomaly for r in records[1:])
 
@@ -312,11 +325,11 @@ def test_the_start_check_ends_when_the_policy_first_drives_and_comes_back_with_t
     layer.reset()
     for _ in range(6):
         layer.select_action(dict(obs))
-    assert all(r.stage_name == "NONE" and r.policy_action is not None for r in layer.records)
+    assert all(r.stage.name == "NONE" and r.policy_action is not None for r in layer.records)
     assert layer.records[0].threshold == (0.5 if start_check else 0.9) and layer.records[1].threshold == 0.9
     layer.reset()
     layer.select_action(dict(obs))  # a new episode's first frame, 0.7
-    assert layer.records[0].stage_name == ("ER1" if start_check else "NONE")
+    assert layer.records[0].stage.name == ("ER1" if start_check else "NONE")
 
 
 def test_detection_stride_must_be_positive():
@@ -336,7 +349,7 @@ def test_a_multi_camera_detector_alarms_on_the_camera_that_sees_the_anomaly():
     assert run_episode(layer, env, seed=0, max_steps=40)
     records = layer.records
     first_alarm = next(i for i, r in enumerate(records) if r.anomaly)
-    assert first_alarm == 3 and records[first_alarm].stage_name == "ER1"
+    assert first_alarm == 3 and records[first_alarm].stage.name == "ER1"
     for r in records:
         if r.camera_scores:
             assert set(r.camera_scores) == {"observation.images.wrist", "observation.images.scene"}
@@ -354,25 +367,8 @@ def test_a_multi_camera_detector_holds_still_when_any_camera_is_missing(obs):
     layer.reset()
     obs.pop("observation.images.scene")
     action = layer.select_action(obs)
-    assert "missing camera observation.images.scene" in layer.records[-1].fail_safe
+    assert "missing camera observation.images.scene" in layer.records[-1].fail_safe_detail
     assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
-
-
-class ReleaseCheckedScorer(BrightnessScorer):
-    """A nominal-looking scorer with a release check whose ratios follow a script (or raise)."""
-
-    has_release_check = True
-
-    def __init__(self, ratios, **kw):
-        super().__init__(threshold=0.9, **kw)
-        self.ratios = iter(ratios)
-
-    def release_ratio(self, views):
-        assert views[self.camera_key].shape == (1, 16, 16, 3)
-        ratio = next(self.ratios)
-        if isinstance(ratio, Exception):
-            raise ratio
-        return ratio
 
 
 def run_gripper_script(layer, obs, gripper_commands):
@@ -385,57 +381,16 @@ def run_gripper_script(layer, obs, gripper_commands):
     return monitor.records
 
 
-@pytest.mark.parametrize("release_check", [True, False])
-def test_a_release_unlike_nominal_ones_keeps_the_gripper_closed_and_starts_the_ladder(obs, release_check):
-    # The policy says open from step 2 on; 3 of 5 votes open the filter on step 4, where the check runs.
-    layer = make_layer(ReleaseCheckedScorer([1.6]), release_check=release_check)
-    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 6)
-    executed = [r.gripper_filtered for r in records]
-    if not release_check:
-        assert executed == [0.0] * 4 + [1.0] * 4 and all(np.isnan(r.release_ratio) for r in records)
-        return
-    assert executed == [0.0] * 8  # never let go: the ladder holds from the next step on
-    stopped = records[4]
-    assert stopped.release_ratio == 1.6 and stopped.anomaly and stopped.policy_action[3] == 1.0
-    assert stopped.event.startswith("release check (ratio 1.60 >= 1)") and stopped.stage_name == "NONE"
-    assert records[5].stage_name == "ER1" and records[5].event.startswith("release check alarm: anomaly -> ER1")
-    assert all(r.stage_name == "ER1" and r.policy_action is None for r in records[5:])
-
-
-def test_a_release_stopped_again_after_a_hand_back_goes_up_the_ladder(obs):
-    # ER1 (steps 5-15) clears and hands back in place on step 16; the policy still says open, the
-    # filter's votes start over, and step 18 is stopped again: the ladder goes on with ER2, not ER1.
-    layer = make_layer(ReleaseCheckedScorer([1.6, 1.6]), release_check=True)
-    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 18)
-    assert [r.stage_name for r in records[5:17]] == ["ER1"] * 11 + ["NONE"]
-    assert records[18].release_ratio == 1.6 and records[18].gripper_filtered == 0.0
-    assert records[19].stage_name == "ER2"
-    assert records[19].event.startswith("release check alarm: anomaly back 2 steps after ER1 handed back -> ER2")
-
-
-def test_a_nominal_release_lets_go_and_an_unjudgeable_one_holds_still(obs):
-    layer = make_layer(ReleaseCheckedScorer([0.7]), release_check=True)
-    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 4)
-    assert [r.gripper_filtered for r in records] == [0.0] * 4 + [1.0] * 2
-    assert records[4].event.endswith("release check passed (ratio 0.70)") and not records[4].anomaly
-    assert all(np.isnan(r.release_ratio) for r in records[5:])  # checked once, when it opens
-    # A check that fails holds still with the gripper closed; the filter starts over, so the next open
-    # command needs 3 votes again (steps 5-7) and is checked again.
-    layer = make_layer(ReleaseCheckedScorer([RuntimeError("stale frame"), 0.7]), release_check=True)
-    records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 7)
-    assert records[4].fail_safe == "release check raised RuntimeError: stale frame"
-    assert records[4].executed_action == [0.0, 0.0, 0.0, 0.0] and records[5].stage_name == "NONE"
-    assert [r.gripper_filtered for r in records] == [0.0] * 7 + [1.0] * 2
-    assert records[7].release_ratio == 0.7
-
-
 def test_a_release_pause_holds_still_with_the_gripper_closed_then_lets_go_without_running_the_policy(obs):
     # The policy says open from step 2 on and the filter opens on step 4: the pause keeps step 4's motion
     # with the gripper closed, holds step 5, and lets go on step 6; the policy drives again from step 7.
     layer = make_layer(release_pause_s=0.2)
     records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 6)
     assert [r.gripper_filtered for r in records] == [0.0] * 6 + [1.0] * 2
-    assert records[4].policy_action is not None and records[4].event.endswith("release pause: hold still for 2 steps, gripper kept closed")
+    assert records[4].policy_action is not None and records[4].release == Release.PAUSE_BEGAN
+    assert records[4].event.endswith("release pause: hold still for 2 steps, gripper kept closed")
+    assert [(r.decision, r.release) for r in records[5:7]] == [(Decision.RELEASE_PAUSE, Release.PAUSING),
+                                                               (Decision.RELEASE_PAUSE, Release.LET_GO)]
     assert [r.policy_action for r in records[5:7]] == [None, None]
     assert records[5].executed_action == [0.0, 0.0, 0.0, 0.0] and records[6].executed_action == [0.0, 0.0, 0.0, 1.0]
     assert records[6].event == "release pause over, frames nominal: let go"
@@ -472,7 +427,8 @@ def test_an_alarm_during_the_release_pause_keeps_the_gripper_closed_and_starts_t
     layer = make_layer(SequenceScorer([0.0] * 5 + [1.0] * 20, threshold=0.9), release_pause_s=0.3)
     records = run_gripper_script(layer, obs, [0.0, 0.0] + [1.0] * 10)
     assert [r.gripper_filtered for r in records] == [0.0] * 12
-    assert records[6].anomaly and [r.stage_name for r in records[6:]] == ["ER1"] * 6
+    assert records[6].anomaly and [r.stage.name for r in records[6:]] == ["ER1"] * 6
+    assert records[6].release == Release.ENDED_BY_ALARM and records[6].decision == Decision.RECOVERY_MOTION
     assert records[6].event.startswith("release pause alarm: anomaly -> ER1")
     assert not layer.monitor.release_pausing  # the ladder ended the pause: the policy must ask again
 
@@ -547,9 +503,9 @@ def test_a_detector_that_judges_the_state_gets_it_and_holds_still_when_it_is_not
     layer.reset()
     layer.select_action(obs)
     state = obs["observation.state"].numpy().reshape(1, -1)
-    assert not layer.records[-1].fail_safe and detector.seen[-1].dtype == np.float64
+    assert layer.records[-1].fail_safe is None and detector.seen[-1].dtype == np.float64
     np.testing.assert_array_equal(detector.seen[-1], state)
     obs["observation.state"][0, -1] = float("nan")  # not an end-effector index: only the detector reads it
     action = layer.select_action(obs)
-    assert "observation.state holds NaN or inf" in layer.records[-1].fail_safe
+    assert "observation.state holds NaN or inf" in layer.records[-1].fail_safe_detail
     assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]

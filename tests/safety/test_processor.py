@@ -8,7 +8,8 @@ from lerobot.utils.constants import ACTION
 from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
 from safety_layer.gripper import GripperFilterConfig
-from safety_layer.layer import SafetyLayerConfig, SafetyMonitor
+from safety_layer.layer_config import SafetyLayerConfig
+from safety_layer.monitor import SafetyMonitor
 from safety_layer.processor import GripperFilterProcessorStep, make_safety_processor_steps
 from safety_layer.recovery.ladder import RecoveryConfig, Stage
 
