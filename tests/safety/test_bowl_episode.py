@@ -19,7 +19,8 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from reach_kit import InferenceOnlyConfig, make_processors
 
-from safety_layer.cli.eval import resolve_preset, run_episode
+from safety_layer.evaluation.preset import resolve_preset
+from safety_layer.evaluation.rollout import run_episode
 from safety_layer.layer import SafetyLayer
 from safety_layer.recovery.ladder import Stage
 from safety_layer.recovery.success_model import SuccessModel
@@ -102,7 +103,8 @@ def test_covered_camera_triggers_er1_and_episode_succeeds(tmp_path):
 
     recorder = EpisodeRecorder(tmp_path / "bowl.rrd", ["observation.images.wrist", "observation.images.scene"],
                                ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"])
-    metrics = run_episode(env, layer, env_pre, env_post, seed=0, max_steps=200, recorder=recorder, frames_out=None)
+    metrics = run_episode(env, layer, env_pre, env_post, seed=0, max_steps=200, recorder=recorder, frames_out=None,
+                          env_type="bowl")
     recorder.close()
     env.close()
 

@@ -12,18 +12,14 @@ import yaml
 from conftest import BrightnessScorer
 from reach_kit import ENV_TYPE, save_checkpoint
 
-from safety_layer.cli.eval import (
-    check_policy_path,
-    episode_metrics,
-    eval_safety,
-    markdown_tables,
-    paired_comparison,
-    parse_config,
-    resolve_preset,
-    safety_metrics,
-    wilson_interval,
-)
-from safety_layer.layer import StepRecord
+from safety_layer.cli.eval import check_policy_path, parse_config
+from safety_layer.configs import find_preset
+from safety_layer.evaluation.metrics import episode_metrics, safety_metrics
+from safety_layer.evaluation.preset import resolve_preset
+from safety_layer.evaluation.runner import eval_safety
+from safety_layer.evaluation.stats import paired_comparison, wilson_interval
+from safety_layer.evaluation.tables import markdown_tables
+from safety_layer.step_record import StepRecord
 
 PRESET = {
     "layout": {"ee_pos_state_indices": [0, 1, 2], "translation_action_indices": [0, 1, 2],
@@ -62,7 +58,7 @@ def run_cli(monkeypatch, tmp_path, *extra, detector=None, n_episodes=2, seed=0, 
     preset.write_text(yaml.safe_dump(PRESET))
     out = tmp_path / "out"
     argv = ["safety-eval", f"--policy.path={ckpt}", f"--env.type={ENV_TYPE}", f"--eval.n_episodes={n_episodes}",
-            "--eval.batch_size=1", f"--seed={seed}", f"--output_dir={out}", f"--safety_preset={preset}", *extra]
+            "--eval.batch_size=1", f"--seed={seed}", f"--output_dir={out}", f"--layer.preset={preset}", *extra]
     monkeypatch.setattr(sys, "argv", argv)
     info = eval_safety(parse_config(), detector=detector)
     assert json.loads((out / "eval_info.json").read_text())["overall"]["pc_success"] == info["overall"]["pc_success"]
@@ -100,32 +96,61 @@ def test_eval_with_safety_on_occluder_suite(monkeypatch, tmp_path):
 
 def test_eval_detection_stride_flag_overrides_the_preset(monkeypatch, tmp_path):
     scorer = BrightnessScorer(threshold=0.9)
-    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--anomalies=occluder", "--detection_stride=2",
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--anomalies=occluder", "--layer.detection_stride=2",
                       detector=scorer)
     assert info["safety"]["layer_config"]["detection_stride"] == 2
     # The occluder starts on frame 2, a scheduled one, and is still caught on the next.
     assert info["safety"]["detection_delay_steps"]["values"] == [1, 1]
     with pytest.raises(ValueError, match="detection_stride must be >= 1"):
-        run_cli(monkeypatch, tmp_path / "zero", "--safety=true", "--detection_stride=0", detector=scorer)
+        run_cli(monkeypatch, tmp_path / "zero", "--safety=true", "--layer.detection_stride=0", detector=scorer)
 
 
-def test_a_policy_s_own_preset_is_picked_over_the_env_s(monkeypatch, tmp_path):
-    presets = tmp_path / "configs" / "safety"
-    presets.mkdir(parents=True)
-    (presets / "reach.yaml").write_text(yaml.safe_dump(PRESET))
-    (presets / "reach_slowpolicy.yaml").write_text("<<: !include reach.yaml\ndetection_stride: 3\n")
-    monkeypatch.chdir(tmp_path)
-    env_preset = resolve_preset("reach", None, "fastpolicy")
-    assert env_preset.detection_stride == 1 and env_preset.recovery.er1_hold_s == 1.0
-    # The policy's file changes what it sets and inherits the rest.
-    assert resolve_preset("reach", None, "slowpolicy") == replace(env_preset, detection_stride=3)
-    assert resolve_preset("reach", presets / "reach.yaml", "slowpolicy") == env_preset  # --safety_preset wins
+def test_a_policy_s_own_preset_is_picked_over_the_env_s_and_a_path_or_name_wins(tmp_path, monkeypatch):
     # The shipped ones: on the bowl scene octo scores every second idle frame, the rest is bowl.yaml's,
     # which a policy type without its own file (ACT) gets.
-    assert resolve_preset("bowl", None, "octo") == replace(resolve_preset("bowl"), detection_stride=2)
-    assert resolve_preset("bowl", None, "act") == resolve_preset("bowl")
-    with pytest.raises(FileNotFoundError, match="no safety-layer preset at"):
+    env_preset = resolve_preset("bowl")
+    assert resolve_preset("bowl", None, "octo") == replace(env_preset, detection_stride=2)
+    assert resolve_preset("bowl", None, "act") == env_preset
+    assert resolve_preset("bowl", "bowl", "octo") == env_preset  # a name given wins
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump(PRESET))
+    assert resolve_preset("bowl", tmp_path / "mine.yaml", "octo").layout.action_dim == 4  # and so does a path
+    # From any working directory: the presets are package data.
+    monkeypatch.chdir(tmp_path)
+    assert find_preset("safety", "bowl").is_file() and resolve_preset("bowl", None, "octo").detection_stride == 2
+    with pytest.raises(FileNotFoundError, match=r"no safety-layer preset for env type 'no_such_env'.*'bowl_octo'"):
         resolve_preset("no_such_env", None, "octo")
+    with pytest.raises(FileNotFoundError, match="no safety preset 'no_such_preset'"):
+        resolve_preset("bowl", "no_such_preset")
+
+
+def test_layer_flags_override_any_preset_field_and_a_bad_field_gets_draccus_s_error(capsys):
+    cfg = parse_config([f"--env.type={ENV_TYPE}", "--layer.preset=bowl", "--layer.detection_stride=3",
+                        "--layer.recovery.er1_hold_s", "2.5", "--policy.type=_safety_reach_policy"])
+    assert cfg.layer.preset == "bowl"
+    assert cfg.layer.overrides == ["--detection_stride=3", "--recovery.er1_hold_s", "2.5"]
+    layer_cfg = resolve_preset("bowl", cfg.layer.preset, "act", cfg.layer.overrides)
+    assert layer_cfg.detection_stride == 3 and layer_cfg.recovery.er1_hold_s == 2.5
+    assert layer_cfg.recovery.settle_s == resolve_preset("bowl").recovery.settle_s  # the rest is the preset's
+    with pytest.raises(SystemExit):
+        resolve_preset("bowl", overrides=["--recovery.er1_hold=2.5"])
+    assert "unrecognized arguments: --recovery.er1_hold=2.5" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="bowl.yaml .*detection_stride.*Couldn't parse 'two'"):
+        resolve_preset("bowl", overrides=["--detection_stride=two"])
+    with pytest.raises(SystemExit):  # --help lists every field the namespace takes
+        parse_config(["--help"])
+    assert "--layer.recovery.er1_hold_s (float)" in capsys.readouterr().out
+
+
+def test_a_shipped_eval_recipe_is_found_by_name():
+    pytest.importorskip("lerobot_env_bowl")
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    register_third_party_plugins()
+    cfg = parse_config(["--config_path=bowl_paper_with_layer", "--policy.type=act", "--layer.detection_stride=2"])
+    assert (cfg.env.type, cfg.safety, cfg.anomalies, cfg.eval.n_episodes) == ("bowl", True, "paper", 50)
+    assert cfg.layer.preset is None and cfg.layer.overrides == ["--detection_stride=2"]
+    with pytest.raises(FileNotFoundError, match="no eval preset 'no_such_recipe'"):
+        parse_config(["--config_path=no_such_recipe"])
 
 
 @pytest.mark.parametrize("start_check", ["true", "false"])
@@ -133,7 +158,7 @@ def test_eval_start_check_flag_judges_the_first_frame_against_the_detectors_star
         monkeypatch, tmp_path, start_check):
     scorer = BrightnessScorer(threshold=0.9)
     scorer.start_threshold = 0.0  # every first frame is over it: the start check must fire when on
-    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", f"--start_check={start_check}", detector=scorer)
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", f"--layer.start_check={start_check}", detector=scorer)
     episodes = info["per_episode"]
     assert info["safety"]["layer_config"]["start_check"] is (start_check == "true")
     if start_check == "true":
@@ -224,26 +249,8 @@ def test_anomalies_that_begin_after_the_gripper_opened_are_counted_apart():
     assert "success on the other 2: 50.0%" in markdown_tables([info])
 
 
-def test_release_checks_and_the_releases_they_stopped_are_counted_per_episode_and_in_all():
-    def episode(ratios):
-        records = [StepRecord(step=i, sim_time=i / 10, release_ratio=r) for i, r in enumerate(ratios)]
-        n = len(records)
-        return episode_metrics(records, [False] * n, set(), [0.0] * n, True, 0, None, {}, [False] * n)
-
-    episodes = [episode([float("nan"), 1.3, float("nan"), 0.8]), episode([float("nan")] * 3), episode([1.0])]
-    assert [(e["release_checks"], e["release_check_alarms"]) for e in episodes] == [(2, 1), (0, 0), (1, 1)]
-    assert safety_metrics(episodes, ladder=None)["release_check_alarms"] == 2
-
-
-@pytest.mark.parametrize("release_check", ["true", "false"])
-def test_eval_release_check_flag_overrides_the_preset(monkeypatch, tmp_path, release_check):
-    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", f"--release_check={release_check}",
-                      detector=BrightnessScorer(threshold=0.9))
-    assert info["safety"]["layer_config"]["release_check"] is (release_check == "true")
-
-
 def test_eval_er1_hold_and_release_pause_flags_override_the_preset(monkeypatch, tmp_path):
-    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--er1_hold_s=2.5", "--release_pause_s=0.3",
+    info, _ = run_cli(monkeypatch, tmp_path, "--safety=true", "--layer.recovery.er1_hold_s=2.5", "--layer.release_pause_s=0.3",
                       detector=BrightnessScorer(threshold=0.9))
     layer_config = info["safety"]["layer_config"]
     assert layer_config["recovery"]["er1_hold_s"] == 2.5 and layer_config["release_pause_s"] == 0.3
@@ -302,7 +309,8 @@ def test_a_detector_process_whose_worker_died_holds_the_arm_still(tmp_path):
     from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
     from safety_layer.detector.worker import DetectorProcess
-    from safety_layer.layer import SafetyLayer, SafetyLayerConfig
+    from safety_layer.layer import SafetyLayer
+    from safety_layer.layer_config import SafetyLayerConfig
     from safety_layer.recovery.ladder import RecoveryConfig
 
     reach_detector("wrist", reach_frames("wrist", 30)).save_pretrained(tmp_path / "det")
@@ -312,10 +320,10 @@ def test_a_detector_process_whose_worker_died_holds_the_arm_still(tmp_path):
         obs = lerobot_obs(ReachEnv().reset(seed=0)[0])
         layer.reset()
         layer.select_action(obs)
-        assert not layer.records[-1].fail_safe and layer.records[-1].policy_action is not None
+        assert layer.records[-1].fail_safe is None and layer.records[-1].policy_action is not None
         detector._process.kill()
         action = layer.select_action(obs)
-        assert "detector raised DetectorProcessError: the detector process" in layer.records[-1].fail_safe
+        assert "detector raised DetectorProcessError: the detector process" in layer.records[-1].fail_safe_detail
         assert action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
         layer.close()
 

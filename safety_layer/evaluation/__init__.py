@@ -1,0 +1,1 @@
+"""safety-eval as a library: the rollout loop, metrics, statistics and tables behind `safety_layer.cli.eval`."""

@@ -1,0 +1,143 @@
+"""eval_safety: builds the env, policy and layer of one condition, runs its episodes, and writes
+OUT/eval_info.json (lerobot's `overall`/`per_episode` keys plus `safety`), OUT/tables.md,
+OUT/rerun/episode_NNN.rrd and, with --videos=true, OUT/videos/."""
+
+import json
+import logging
+import time
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.envs.factory import make_env, make_env_pre_post_processors
+from lerobot.envs.utils import close_envs
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from lerobot.utils.io_utils import write_video
+from lerobot.utils.random_utils import set_seed
+from tqdm import trange
+
+from safety_layer.detector.scorer import AnomalyScorer
+from safety_layer.evaluation.config import SafetyEvalPipelineConfig
+from safety_layer.evaluation.metrics import safety_metrics
+from safety_layer.evaluation.preset import resolve_preset
+from safety_layer.evaluation.rollout import run_episode
+from safety_layer.evaluation.stats import wilson_interval
+from safety_layer.evaluation.tables import markdown_tables
+from safety_layer.layer import SafetyLayer
+from safety_layer.layer_config import SafetyLayerConfig
+from safety_layer.recovery.success_model import SuccessModel
+from safety_layer.rerun_log import EpisodeRecorder
+
+
+def layer_config(cfg: SafetyEvalPipelineConfig) -> SafetyLayerConfig:
+    """The layer's config: the preset with `--layer.*` overrides, detection as `--safety` says."""
+    layer_cfg = resolve_preset(cfg.env.type, cfg.layer.preset, cfg.policy.type, cfg.layer.overrides)
+    layer_cfg.detection = cfg.safety
+    return layer_cfg
+
+
+def load_safety_artifacts(cfg: SafetyEvalPipelineConfig, layer_cfg: SafetyLayerConfig,
+                          detector: AnomalyScorer | None = None) -> tuple[AnomalyScorer | None, SuccessModel | None]:
+    """The detector (`detector` if given, else `--detector.path` at `--detector.threshold`) and the
+    success model the layer needs; (None, None) with `--safety=false`."""
+    if not cfg.safety:
+        return None, None
+    if detector is None:
+        from safety_layer.detector import load_detector
+        from safety_layer.detector.worker import DetectorProcess
+
+        if cfg.detector.path is None:
+            raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
+        if cfg.detector.process:
+            detector = DetectorProcess(cfg.detector.path, cfg.detector.threshold)
+        else:
+            detector = load_detector(cfg.detector.path)
+            if cfg.detector.threshold is not None:
+                detector.use_threshold(cfg.detector.threshold)
+    if cfg.success_model.path is not None:
+        return detector, SuccessModel.load(cfg.success_model.path)
+    if layer_cfg.recovery.max_resets > 0:
+        raise ValueError("--safety=true with ER3 needs --success_model.path=DIR (fit one with "
+                         "safety-fit-success-model), or a preset with recovery.max_resets: 0")
+    return detector, None
+
+
+def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = None) -> dict:
+    """Runs the evaluation; `detector` overrides `--detector.path` with a scorer built in code."""
+    output_dir = Path(cfg.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.anomalies is not None:
+        if "anomalies" not in {f.name for f in fields(cfg.env)}:
+            raise ValueError(f"--anomalies={cfg.anomalies} needs an env config with an `anomalies` field; "
+                             f"env type {cfg.env.type!r} has none")
+        cfg.env.anomalies = cfg.anomalies
+    if cfg.eval.batch_size != 1:
+        logging.warning("safety-eval runs episodes one at a time (the layer judges one env's frames); "
+                        "eval.batch_size=%d is ignored", cfg.eval.batch_size)
+    set_seed(cfg.seed)
+    layer_cfg = layer_config(cfg)
+    owns_detector = detector is None
+    detector, success_model = load_safety_artifacts(cfg, layer_cfg, detector)
+    envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)
+    env = next(iter(next(iter(envs.values())).values()))
+    max_steps = int(env.call("_max_episode_steps")[0])
+    layer_cfg.max_episode_steps = max_steps
+
+    policy = make_policy(cfg=cfg.policy, env_cfg=cfg.env, rename_map=cfg.rename_map)
+    policy.eval()
+    preprocessor, postprocessor = make_pre_post_processors(
+        policy_cfg=cfg.policy, pretrained_path=cfg.policy.pretrained_path,
+        preprocessor_overrides={"device_processor": {"device": str(policy.config.device)},
+                                "rename_observations_processor": {"rename_map": cfg.rename_map}})
+    env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
+
+    layer = SafetyLayer.build(policy, preprocessor, postprocessor, layer_cfg, detector, success_model)
+    action_names = [str(i) for i in range(layer_cfg.layout.action_dim)]
+
+    episodes, video_paths = [], []
+    start = time.perf_counter()
+    for ep in trange(cfg.eval.n_episodes, desc="safety-eval episodes"):
+        recorder = (EpisodeRecorder(output_dir / "rerun" / f"episode_{ep:03d}.rrd",
+                                    [k for k in cfg.env.features_map.values() if "image" in k], action_names)
+                    if cfg.rerun else None)
+        frames = [] if cfg.videos and ep < cfg.max_videos else None
+        if cfg.paired_episodes:
+            set_seed(cfg.seed + ep)
+        with torch.no_grad():
+            metrics = run_episode(env, layer, env_preprocessor, env_postprocessor, cfg.seed + ep, max_steps,
+                                  recorder, frames, env_type=cfg.env.type)
+        if recorder is not None:
+            recorder.close()
+            metrics["rrd_path"] = str(recorder.path)
+        if frames:
+            path = output_dir / "videos" / f"eval_episode_{ep}.mp4"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_video(str(path), np.stack(frames), fps=cfg.env.fps)
+            video_paths.append(str(path))
+        episodes.append({"episode_ix": ep, **metrics})
+    eval_s = time.perf_counter() - start
+    layer.close()
+    if owns_detector and detector is not None:  # a DetectorProcess's worker
+        detector.close()
+    close_envs(envs)
+
+    n = len(episodes)
+    n_success = sum(e["success"] for e in episodes)
+    info = {
+        "overall": {
+            "avg_sum_reward": float(np.mean([e["sum_reward"] for e in episodes])),
+            "avg_max_reward": float(np.mean([e["max_reward"] for e in episodes])),
+            "pc_success": 100.0 * n_success / n, "pc_success_ci95": [100.0 * b for b in wilson_interval(n_success, n)],
+            "n_episodes": n, "eval_s": eval_s, "eval_ep_s": eval_s / n, "video_paths": video_paths,
+        },
+        "per_episode": episodes,
+        "safety": {"enabled": cfg.safety, "anomalies": cfg.anomalies, "env_type": cfg.env.type,
+                   "policy_type": cfg.policy.type, "paired_episodes": cfg.paired_episodes,
+                   "layer_config": asdict(layer_cfg),
+                   **safety_metrics(episodes, layer.monitor.ladder)},
+    }
+    (output_dir / "eval_info.json").write_text(json.dumps(info, indent=2))
+    (output_dir / "tables.md").write_text(markdown_tables([info]))
+    logging.info("pc_success %.1f%% over %d episodes -> %s", info["overall"]["pc_success"], n, output_dir)
+    return info
