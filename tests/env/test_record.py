@@ -5,7 +5,9 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_env_bowl import record as rec
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
-from lerobot_env_bowl.constants import ANOMALY_KEY, ANOMALY_TYPE_KEY, STATE_DIM, SUCCESS_KEY
+from lerobot_env_bowl.constants import STATE_DIM, SUCCESS_KEY
+
+from safety_layer.labels import ANOMALY_KEY, ANOMALY_TYPE_KEY, ANOMALY_TYPES_FILE
 
 
 def make_cfg(root, **kw):
@@ -37,7 +39,7 @@ def test_round_trip_through_lerobot_dataset(tmp_path):
     assert item["observation.images.wrist"].shape == (3, 128, 128)
     assert item["observation.state"].shape == (STATE_DIM,)
     assert item["task"] == meta[0]["task"] and meta[0]["target_colour"] in item["task"]
-    assert json.loads((root / rec.ANOMALY_TYPES_FILE).read_text()) == ["camera_covered"]
+    assert json.loads((root / ANOMALY_TYPES_FILE).read_text()) == ["camera_covered"]
 
     columns = ds.hf_dataset.with_format("numpy").select_columns(
         ["episode_index", "frame_index", "observation.state", ANOMALY_KEY, ANOMALY_TYPE_KEY, SUCCESS_KEY])[:]

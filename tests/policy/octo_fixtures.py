@@ -4,6 +4,8 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from safety_layer.labels import ANOMALY_KEY, ANOMALY_TYPE_KEY
+
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
 STATE_DIM, ACTION_DIM, IMAGE_SHAPE = 14, 7, (3, 128, 128)
 TASKS = [
@@ -95,8 +97,8 @@ def make_bowl_dataset(root, n_episodes: int = 3, frames: int = 8, use_videos: bo
         OBS_STATE: {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
         ACTION: {"dtype": "float32", "shape": (ACTION_DIM,), "names": None},
         "next.success": {"dtype": "bool", "shape": (1,), "names": None},
-        "safety.anomaly": {"dtype": "bool", "shape": (1,), "names": None},
-        "safety.anomaly_type": {"dtype": "int64", "shape": (1,), "names": None},
+        ANOMALY_KEY: {"dtype": "bool", "shape": (1,), "names": None},
+        ANOMALY_TYPE_KEY: {"dtype": "int64", "shape": (1,), "names": None},
     }
     dataset = LeRobotDataset.create(
         "local/octo_test", fps=10, features=features, root=root, use_videos=use_videos
@@ -120,8 +122,8 @@ def make_bowl_dataset(root, n_episodes: int = 3, frames: int = 8, use_videos: bo
                         ]
                     ).astype(np.float32),
                     "next.success": np.array([frame == frames - 1]),
-                    "safety.anomaly": np.array([False]),
-                    "safety.anomaly_type": np.array([0]),
+                    ANOMALY_KEY: np.array([False]),
+                    ANOMALY_TYPE_KEY: np.array([0]),
                     "task": task,
                 }
             )

@@ -19,7 +19,5 @@ GRIPPER_OPEN_THRESHOLD = 0.5     # gripper >= 0.5 means open / release, below me
 CAMERAS = ("wrist", "scene")
 BOWL_COLOURS = ("red", "green", "blue")
 
-# Dataset keys outside the policy namespaces, so no policy ever sees them.
-ANOMALY_KEY = "safety.anomaly"            # bool (1,): an injected anomaly is active at this frame
-ANOMALY_TYPE_KEY = "safety.anomaly_type"  # int64 (1,): 0 = none, else 1 + index into the dataset's type list
+# Frame labels outside the policy namespaces; the anomaly labels beside it are in safety_layer.labels.
 SUCCESS_KEY = "next.success"              # bool (1,): the task is solved at this frame

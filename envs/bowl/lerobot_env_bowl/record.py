@@ -27,19 +27,12 @@ from lerobot.utils.import_utils import register_third_party_plugins
 from tqdm import tqdm
 
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
-from lerobot_env_bowl.constants import (
-    ACTION_NAMES,
-    ANOMALY_KEY,
-    ANOMALY_TYPE_KEY,
-    CAMERAS,
-    STATE_NAMES,
-    SUCCESS_KEY,
-)
+from lerobot_env_bowl.constants import ACTION_NAMES, CAMERAS, STATE_NAMES, SUCCESS_KEY
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.expert import ScriptedExpert
+from safety_layer.labels import ANOMALY_KEY, ANOMALY_TYPE_KEY, ANOMALY_TYPES_FILE
 
 EPISODES_FILE = "meta/bowl_episodes.jsonl"
-ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
 log = logging.getLogger(__name__)
 
 
@@ -60,7 +53,7 @@ class RecordConfig:
     expert_noise: float = 1.0
     # Lossless by default: the anomaly detector is trained on these frames and deployed on raw camera
     # frames, and LeRobot's default lossy encoding (crf 30, yuv420p) shifts its nominal scores by more
-    # than the gap to many anomalies (README, "Recording for the detector"). `--video.crf=30
+    # than the gap to many anomalies (docs/decisions/0001-detector-recipe.md). `--video.crf=30
     # --video.pix_fmt=yuv420p` gives LeRobot's defaults, at about a tenth of the size.
     video: RGBEncoderConfig = field(default_factory=lambda: RGBEncoderConfig(vcodec="h264", pix_fmt="yuv444p", crf=0))
     device: str = "cpu"
