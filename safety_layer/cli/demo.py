@@ -6,8 +6,9 @@ next step reads, cached so that a rerun resumes where the last one stopped.
 
 Steps: expert demos -> policy training -> nominal and labelled anomalous policy rollouts -> detector ->
 success model -> safety-eval of three conditions (nominal; anomalies without the layer; with it).
-The schedule is shorter than the one behind the numbers reported in README (see there). A step is
-skipped when its output folder holds `.demo_done`; delete that folder to redo the step.
+The schedule is a small one, not the one behind the reported results. It runs from any directory once
+`safety_layer[bowl,octo]` is installed. A step is skipped when its output folder holds `.demo_done`;
+delete that folder to redo the step.
 """
 
 import json
@@ -24,11 +25,11 @@ import draccus
 import numpy as np
 from tqdm import tqdm
 
-from safety_layer.cli.eval import markdown_tables
+from safety_layer.configs import resolve_preset_path
 from safety_layer.detector.data import SUCCESS_KEY
-from safety_layer.detector.train import held_out_count
+from safety_layer.detector.splits import held_out_count
+from safety_layer.evaluation.tables import markdown_tables
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 # The share of the successful policy rollouts that calibrates the detector's threshold (the rest joins
 # its bank).
 CALIBRATION_FRACTION = 0.5
@@ -40,12 +41,14 @@ class DemoConfig:
     env_type: str = "bowl"
     seed: int = 0
     n_expert_episodes: int = 60
-    policy_config: Path = REPO_ROOT / "safety_layer/configs/policy/octo-cpu-small.yaml"
+    # The lerobot-train recipe: a YAML path or the name of a shipped policy preset.
+    policy_config: str = "octo-cpu-small"
     policy_steps: int = 1500
     n_nominal_rollouts: int = 30
     n_anomalous_rollouts: int = 20
     anomalies: str = "paper"
-    detector_config: Path = REPO_ROOT / "safety_layer/configs/detector/cpu-small.yaml"
+    # The safety-train-detector recipe: a YAML path or the name of a shipped detector preset.
+    detector_config: str = "cpu-small"
     # One detector per camera, judged together: the wrist sees covers and blur, the scene camera's table
     # half sees bowls taken away or turned over. One key trains a single-camera detector.
     detector_camera_keys: list[str] = field(
@@ -53,9 +56,10 @@ class DemoConfig:
     # A temporal member on this fixed camera (one of detector_camera_keys) sees bowls being shaken or
     # moved, which no single frame shows; None leaves it out (it needs several cameras).
     detector_motion_camera_key: str | None = "observation.images.scene"
-    # The conformal threshold needs >= 1/rate - 1 held-out nominal frames: 2 % fits a small demo.
+    # The conformal threshold needs >= 1/rate - 1 held-out nominal frames: a rate of 0.02 fits a small demo.
     detector_false_alarm_rate: float = 0.02
-    success_model_config: Path = REPO_ROOT / "safety_layer/configs/safety/fit_success_model_bowl.yaml"
+    # The safety-fit-success-model recipe: a YAML path or the name of a shipped safety preset.
+    success_model_config: str = "fit_success_model_bowl"
     n_eval_episodes: int = 10
     # Fewer policy successes than this in the nominal rollouts: fit the success model on the expert demos.
     min_policy_successes: int = 5
@@ -70,11 +74,12 @@ def _camera_flags(keys: list[str], motion_key: str | None) -> list[str]:
 
 
 def _script(name: str) -> str:
-    """The console script installed beside this interpreter (the project's venv)."""
+    """The console script installed beside this interpreter (its environment), else the one on PATH."""
     candidate = Path(sys.executable).parent / name
     found = str(candidate) if candidate.exists() else shutil.which(name)
     if found is None:
-        raise FileNotFoundError(f"console script {name!r} not found; run `uv sync` in {REPO_ROOT}")
+        raise FileNotFoundError(f"console script {name!r} not found beside {sys.executable} or on PATH: "
+                                "install safety_layer[bowl,octo] (bowl-record is lerobot_env_bowl's)")
     return found
 
 
@@ -93,7 +98,7 @@ class Step:
         started = time.perf_counter()
         command = self.command() if callable(self.command) else self.command
         tqdm.write(f"[run] {self.name}: {' '.join(command)}")
-        subprocess.run(command, check=True, cwd=REPO_ROOT)
+        subprocess.run(command, check=True)
         self.output.mkdir(parents=True, exist_ok=True)
         (self.output / ".demo_done").write_text(f"{time.perf_counter() - started:.1f} s\n")
 
@@ -149,11 +154,14 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
     data, ckpt = out / "datasets", out / "policy"
     policy_path = ckpt / "checkpoints/last/pretrained_model"
     record = _script("bowl-record")
+    policy_config = resolve_preset_path("policy", cfg.policy_config).resolve()
+    detector_config = resolve_preset_path("detector", cfg.detector_config).resolve()
+    success_model_config = resolve_preset_path("safety", cfg.success_model_config).resolve()
     steps = [
         Step("record expert demos", [record, f"--root={data / 'expert'}", f"--n_episodes={cfg.n_expert_episodes}",
                                      f"--seed={cfg.seed}", "--repo_id=local/demo_expert", "--keep_failures=false"],
              data / "expert"),
-        Step("train the policy", [_script("lerobot-train"), f"--config_path={cfg.policy_config}",
+        Step("train the policy", [_script("lerobot-train"), f"--config_path={policy_config}",
                                   "--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}",
                                   f"--steps={cfg.policy_steps}", f"--policy.scheduler_decay_steps={cfg.policy_steps}",
                                   f"--save_freq={cfg.policy_steps}", f"--output_dir={ckpt}", "--job_name=demo"],
@@ -165,20 +173,16 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                                                   f"--n_episodes={cfg.n_anomalous_rollouts}",
                                                   f"--seed={cfg.seed + 20_000}", f"--anomalies={cfg.anomalies}",
                                                   "--repo_id=local/demo_anomalous"], data / "anomalous"),
-        Step("train the detector", lambda: [_script("safety-train-detector"), f"--config_path={cfg.detector_config}",
+        Step("train the detector", lambda: [_script("safety-train-detector"), f"--config_path={detector_config}",
                                             "--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}",
                                             *_detector_rollouts(data, cfg.detector_false_alarm_rate),
                                             "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
                                             f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
-                                            # No release bank: its 5 % level needs 19 calibration releases,
-                                            # more than the demo holds out, and the layer's release check
-                                            # is off in the preset.
-                                            "--release.camera_key=null",
                                             *_camera_flags(cfg.detector_camera_keys,
                                                            cfg.detector_motion_camera_key),
                                             f"--output_dir={out / 'detector'}"], out / "detector"),
         Step("fit the success model", lambda: [_script("safety-fit-success-model"),
-                                               f"--config_path={cfg.success_model_config}",
+                                               f"--config_path={success_model_config}",
                                                *_success_model_source(data, cfg.min_policy_successes),
                                                f"--output_dir={out / 'success_model'}"], out / "success_model"),
     ]
@@ -188,7 +192,8 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                         ("anomalies_with_layer", ["--safety=true", f"--anomalies={cfg.anomalies}",
                                                   f"--detector.path={out / 'detector'}",
                                                   # max-F1 alarms on most nominal frames of this scene
-                                                  # (README, detector results): use the conformal point.
+                                                  # (docs/decisions/0001-detector-recipe.md): use the
+                                                  # conformal point.
                                                   "--detector.threshold=conformal",
                                                   f"--success_model.path={out / 'success_model'}"])]:
         steps.append(Step(f"evaluate: {name}", [_script("safety-eval"), f"--policy.path={policy_path}",

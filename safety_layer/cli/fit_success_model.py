@@ -1,17 +1,21 @@
 """Fit the ER3 success model from a LeRobot dataset's start states and episode outcomes.
 
-    uv run safety-fit-success-model --config_path=safety_layer/configs/safety/fit_success_model_bowl.yaml \
+    uv run safety-fit-success-model --config_path=fit_success_model_bowl \
         --dataset.repo_id=local/bowl_policy_nominal --dataset.root=datasets/bowl_policy_nominal \
         --output_dir=outputs/success_model
+
+`--config_path` takes a YAML path or the name of a shipped safety preset (fit_success_model_bowl).
 """
 
 import json
 import logging
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
 
+from safety_layer.configs import resolve_preset_path
 from safety_layer.recovery.success_model import SuccessModel
 
 
@@ -38,7 +42,7 @@ def fit(cfg: FitSuccessModelConfig) -> Path:
         raise ValueError("--dataset.root=PATH is required (a local LeRobotDataset)")
     if not cfg.ee_pos_state_indices:
         raise ValueError("--ee_pos_state_indices is required, e.g. '[0,1,2]', or pass "
-                         "--config_path=safety_layer/configs/safety/fit_success_model_bowl.yaml")
+                         "--config_path=fit_success_model_bowl")
     model = SuccessModel.from_dataset(cfg.dataset.repo_id, cfg.dataset.root, cfg.ee_pos_state_indices,
                                       max_components=cfg.max_components, seed=cfg.seed,
                                       state_key=cfg.state_key, success_key=cfg.success_key)
@@ -49,9 +53,21 @@ def fit(cfg: FitSuccessModelConfig) -> Path:
     return path
 
 
+def _shipped_config_path(arg: str) -> str:
+    """`--config_path=NAME` of a shipped safety preset -> its path; any other argument as it is."""
+    if not arg.startswith("--config_path="):
+        return arg
+    return f"--config_path={resolve_preset_path('safety', arg.split('=', 1)[1])}"
+
+
+def parse_config(argv: list[str] | None = None) -> FitSuccessModelConfig:
+    argv = sys.argv[1:] if argv is None else argv
+    return draccus.parse(FitSuccessModelConfig, args=[_shipped_config_path(arg) for arg in argv])
+
+
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    fit(draccus.parse(FitSuccessModelConfig))
+    fit(parse_config())
 
 
 if __name__ == "__main__":

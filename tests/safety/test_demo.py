@@ -4,10 +4,12 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from safety_layer.cli import demo
-from safety_layer.detector.train import split_episodes
+from safety_layer.configs import preset_dir
+from safety_layer.detector.splits import split_episodes
 
 
 def fake_eval_info(condition_pc: float) -> dict:
@@ -26,6 +28,18 @@ def test_steps_chain_outputs_to_inputs(tmp_path):
     assert f"--policy.path={policy}" in steps[2].command and f"--policy.path={policy}" in steps[-1].command
     assert f"--detector.path={(tmp_path / 'detector').resolve()}" in steps[-1].command
     assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in steps[1].command
+    # Presets by name resolve to the shipped files, so the demo runs from any working directory.
+    assert f"--config_path={preset_dir('policy').resolve() / 'octo-cpu-small.yaml'}" in steps[1].command
+
+
+def test_preset_paths_are_taken_as_given_and_unknown_names_fail_with_the_choices(tmp_path, monkeypatch):
+    recipe = tmp_path / "my-policy.yaml"
+    recipe.write_text("steps: 10\n")
+    monkeypatch.chdir(tmp_path)
+    steps = demo.build_steps(demo.DemoConfig(output_dir=tmp_path / "out", policy_config="my-policy.yaml"))
+    assert f"--config_path={recipe.resolve()}" in steps[1].command
+    with pytest.raises(FileNotFoundError, match="octo-cpu-small"):
+        demo.build_steps(demo.DemoConfig(output_dir=tmp_path / "out", policy_config="no-such-recipe"))
 
 
 def test_finished_steps_are_cached_and_the_rest_run(tmp_path, monkeypatch):
@@ -37,7 +51,7 @@ def test_finished_steps_are_cached_and_the_rest_run(tmp_path, monkeypatch):
     monkeypatch.setattr(demo, "_successful_rollout_lengths", lambda data: np.array([30]))
     ran = []
 
-    def fake_run(command, check, cwd):
+    def fake_run(command, check):
         ran.append(command)
         out = Path(next(a.split("=", 1)[1] for a in command if a.startswith("--output_dir=")))
         out.mkdir(parents=True, exist_ok=True)
@@ -65,7 +79,7 @@ def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_
         assert (rollouts in command) == uses_rollouts
         assert "--camera_keys=[observation.images.wrist,observation.images.scene]" in command
         assert "--motion.camera_key=observation.images.scene" in command
-        assert "--release.camera_key=null" in command  # the demo's calibration is too small for it
+        assert not any(a.startswith("--release") for a in command)  # the release bank is gone
     wrist_only = next(s for s in demo.build_steps(demo.DemoConfig(
         output_dir=tmp_path, detector_camera_keys=["observation.images.wrist"])) if s.name == "train the detector")
     command = wrist_only.command()
