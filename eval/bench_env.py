@@ -37,11 +37,11 @@ def bench(image_size: int, steps: int, render: bool) -> float:
     return done_steps / elapsed
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--image_size", type=int, default=128)
     parser.add_argument("--steps", type=int, default=1000)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     with_render = bench(args.image_size, args.steps, render=True)
     physics_only = bench(args.image_size, args.steps, render=False)

@@ -1,6 +1,7 @@
 """The safety layer's overhead per step, side by side with the bare policy in one run.
 
-    uv run python eval/bench_layer_overhead.py --policy_path=CKPT --detector_path=DET --success_model_path=SM
+    uv run python eval/bench_layer_overhead.py --policy_path=CKPT --detector_path=DET --success_model_path=SM \
+        [--layer.preset=NAME_OR_PATH] [--layer.detection_stride=N] [--output=FILE.json]
 
 Four copies of the policy see the same observations of nominal bowl episodes: one bare, one inside a
 SafetyLayer that scores the frame on a thread of this process concurrently with the policy, one in a
@@ -9,12 +10,17 @@ default), one in a layer that scores first. Each step times the four calls one a
 frame, same machine load), and the env advances with the first layer's action. The bare policy is
 only stepped where the layers ran theirs and is reset with them, so a chunked policy (ACT) plans on
 the same steps in all four. Reports mean and median times in ms and the mean added time as a ratio to
-the bare policy's mean step, the issue's overhead measure. Torch uses one thread per caller.
+the bare policy's mean step, the layer's overhead measure. Torch uses one thread per caller.
+
+The layer's config is safety-eval's: the shipped preset for the bowl env and the policy's type unless
+`--layer.preset` names another, with `--layer.<field>=VALUE` overrides (docs/decisions/0006-detection-stride.md).
 """
 
 import argparse
 import copy
+import json
 import math
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -22,41 +28,50 @@ from pathlib import Path
 import numpy as np
 import torch
 import yaml
-from emit import emit
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.record import PolicyActor
 
 from safety_layer import SafetyLayer, SuccessModel, load_detector
-from safety_layer.cli.eval import resolve_preset
 from safety_layer.detector.worker import DetectorProcess
+from safety_layer.evaluation.config import split_layer_overrides
+from safety_layer.evaluation.preset import resolve_preset
 
 EPISODE_STEPS = BowlEnvConfig().episode_length  # a bare BowlEnv has no TimeLimit
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def operating_point(value: str) -> str | float:
+    """A stored operating point's name, or a score given as a number."""
+    try:
+        return float(value)
+    except ValueError:
+        return value
+
+
+def main(argv: list[str] | None = None) -> None:
+    layer_overrides, argv = split_layer_overrides(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy_path", required=True)
     parser.add_argument("--detector_path", required=True)
     parser.add_argument("--success_model_path", required=True)
-    parser.add_argument("--threshold", default="conformal", help="the detector's stored operating point")
+    parser.add_argument("--threshold", type=operating_point, default="conformal",
+                        help="the detector's stored operating point, or a score")
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--target_colour", default=None, help="for single-task policies, e.g. blue")
     parser.add_argument("--policy_override", action="append", default=[], metavar="KEY=VALUE",
                         help="a field of the policy's config, as safety-eval's --policy.KEY=VALUE "
                              "(e.g. n_action_steps=1); repeatable")
-    parser.add_argument("--detection_stride", type=int, default=None,
-                        help="score every n-th idle frame (default: the policy's preset, as safety-eval picks it)")
-    parser.add_argument("--output", type=Path, default=None)
-    args = parser.parse_args()
+    parser.add_argument("--layer.preset", dest="preset", default=None,
+                        help="the layer preset, a YAML path or a shipped name (default: the policy's, as "
+                             "safety-eval picks it); --layer.<field>=VALUE overrides one of its fields")
+    parser.add_argument("--output", type=Path, default=None, help="also write the result to this JSON file")
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     overrides = {key: yaml.safe_load(value) for key, value in (o.split("=", 1) for o in args.policy_override)}
     bare = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour),
                                        overrides=overrides)
     success_model = SuccessModel.load(args.success_model_path)
-    preset = resolve_preset("bowl", None, bare.policy.config.type)
-    if args.detection_stride is not None:
-        preset = replace(preset, detection_stride=args.detection_stride)
+    preset = resolve_preset("bowl", args.preset, bare.policy.config.type, layer_overrides)
     layers = {}
     for name, concurrent in (("layer_concurrent", True), ("layer_concurrent_process", True),
                              ("layer_sequential", False)):
@@ -113,8 +128,7 @@ def main() -> None:
             new_episode()
     for layer in layers.values():
         layer.close()
-        if isinstance(layer.monitor.detector, DetectorProcess):
-            layer.monitor.detector.close()
+        layer.monitor.detector.close()  # stops a worker process; a no-op for an in-process detector
     env.close()
     # Means are the per-step cost of a policy that plans a chunk every few steps (ACT); medians as well.
     means = {name: 1e3 * float(np.mean(values[5:])) for name, values in times.items()}
@@ -128,7 +142,11 @@ def main() -> None:
         "scored_fraction": {name: float(np.mean(flags[5:])) for name, flags in scored.items()},
         **{"ratio_" + name.removeprefix("layer_"): (means[name] - means["policy"]) / means["policy"] for name in layers},
     }
-    emit(result, args.output)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.output is not None:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        args.output.write_text(text + "\n")
 
 
 if __name__ == "__main__":

@@ -19,13 +19,13 @@ from lerobot_env_bowl.record import PolicyActor
 EPISODE_STEPS = BowlEnvConfig().episode_length  # a bare BowlEnv has no TimeLimit
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy_path", required=True)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--target_colour", default=None, help="for single-task policies, e.g. blue")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     actor = PolicyActor.from_checkpoint(args.policy_path, BowlEnvConfig(target_colour=args.target_colour))
     env = BowlEnv(target_colour=args.target_colour)

@@ -1,9 +1,10 @@
 """Pools Table IV over seed sets: success per condition, with 95% Wilson intervals, for the seed_S
-folders that `eval/run_safety_evaluation.sh` writes (SEEDS="200000 300000 400000"). Where both runs of
-a comparison were made with paired episodes (safety-eval's default), it also pairs them episode by
-episode: which outcomes the layer changed, and the exact McNemar p-value.
+folders that `eval/reproduce.sh` writes (OUT/RUN/seed_S/{nominal,paper_without,paper_with,nominal_with}).
+Where both runs of a comparison were made with paired episodes (safety-eval's default,
+docs/decisions/0010-paired-episodes.md), it also pairs them episode by episode: which outcomes the
+layer changed, and the exact McNemar p-value.
 
-    uv run python eval/pooled_table.py outputs/safety_eval_octo
+    uv run python eval/pooled_table.py eval/results/table4_octo
 
 `--baseline OTHER` also pairs each seed set's runs with the layer (`paper_with`, `nominal_with`) with the
 same-named runs in OTHER/seed_S, e.g. the same policy under the layer's previous settings.
@@ -13,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from safety_layer.cli.eval import mcnemar_p, paired_comparison, wilson_interval
+from safety_layer.evaluation.stats import mcnemar_p, paired_comparison, wilson_interval
 
 
 def _before_release(episode: dict) -> bool | None:
@@ -29,21 +30,18 @@ ROWS = [("nominal", "Nominal, without the layer", None),
         ("paper_with", "`paper` anomalies, with the layer", None),
         ("nominal_with", "Nominal, with the layer", None),
         ("paper_without", "`paper`, anomaly began before the gripper opened, without the layer", _before_release),
-        ("paper_with", "`paper`, anomaly began before the gripper opened, with the layer", _before_release),
-        # eval/release_counterfactual.py's: the same runs with the release check off
-        ("paper_with_no_release_check", "`paper` anomalies, with the layer, release check off", None),
-        ("nominal_with_no_release_check", "Nominal, with the layer, release check off", None)]
+        ("paper_with", "`paper`, anomaly began before the gripper opened, with the layer", _before_release)]
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", type=Path, help="the OUT folder holding seed_*/ condition folders")
     parser.add_argument("--baseline", type=Path, default=None,
                         help="another OUT folder whose seed_*/paper_with and nominal_with to pair these runs with")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     seed_dirs = sorted(args.out.glob("seed_*"))
     if not seed_dirs:
-        raise SystemExit(f"no seed_* folders in {args.out}: run eval/run_safety_evaluation.sh with SEEDS=... first")
+        raise SystemExit(f"no seed_* folders in {args.out}: run eval/reproduce.sh first")
     print(f"| Condition | {' | '.join(d.name for d in seed_dirs)} | pooled |")
     print(f"|---|{'---|' * len(seed_dirs)}---|")
     for name, label, counts in ROWS:
@@ -62,14 +60,13 @@ def main() -> None:
         if not n_all:
             continue  # a condition none of the seed sets ran
         lo, hi = (100 * b for b in wilson_interval(k_all, n_all))
-        pooled = f"**{100 * k_all / n_all:.0f} %** [{lo:.0f}, {hi:.0f}] ({n_all} ep.)"
+        pooled = f"**{k_all}/{n_all}** ({100 * k_all / n_all:.1f} %) [{lo:.1f}, {hi:.1f}]"
         print(f"| {label} | {' | '.join(cells)} | {pooled} |")
     print_paired(seed_dirs, args.baseline)
 
 
 # (without the layer, with it): the comparisons that pair episode by episode
-PAIRS = [("nominal", "nominal_with"), ("paper_without", "paper_with"),
-         ("nominal_with_no_release_check", "nominal_with"), ("paper_with_no_release_check", "paper_with")]
+PAIRS = [("nominal", "nominal_with"), ("paper_without", "paper_with")]
 
 
 def print_paired(seed_dirs: list[Path], other: Path | None = None) -> None:
