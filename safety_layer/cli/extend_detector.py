@@ -21,6 +21,7 @@ import draccus
 import numpy as np
 
 from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames
+from safety_layer.detector.detector import AnomalyDetector, DetectorMember
 from safety_layer.detector.extend import (
     FRAME_SELECTIONS,
     extend_bank,
@@ -35,7 +36,9 @@ from safety_layer.detector.multi import (
     member_name,
     score_episodes,
 )
-from safety_layer.detector.train import DatasetSpec
+from safety_layer.detector.scorer import CalibratedScorer
+from safety_layer.detector.train_config import DatasetSpec
+from safety_layer.labels import ANOMALY_KEY
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +53,7 @@ class DetectorPath:
 @dataclass
 class ExtendDetectorConfig:
     detector: DetectorPath = field(default_factory=DetectorPath)
-    # Labelled frames to add (per-frame `safety.anomaly`; false = nominal).
+    # Labelled frames to add (per-frame anomaly labels, safety_layer.labels.ANOMALY_KEY; false = nominal).
     dataset: DatasetSpec = field(default_factory=DatasetSpec)
     # `nominal`: every frame labelled nominal; `after_anomaly`: only those after an anomaly in their episode.
     frames: str = "after_anomaly"
@@ -67,25 +70,26 @@ class ExtendDetectorConfig:
     progress: bool = True
 
 
-def _members(det) -> dict:
+def _members(det: DetectorMember | MultiCameraDetector) -> dict[str, DetectorMember]:
     return det.members if isinstance(det, MultiCameraDetector) else {member_name(det): det}
 
 
-def _camera_frames(spec: DatasetSpec, det, progress: bool) -> dict[str, FrameSet]:
+def _camera_frames(spec: DatasetSpec, det: CalibratedScorer, progress: bool) -> dict[str, FrameSet]:
     """Each camera's frames of `det` in `spec`, with the state its temporal member may be conditioned on."""
-    state_key = next(iter(getattr(det, "state_keys", ())), STATE_KEY)
+    state_key = next(iter(det.state_keys), STATE_KEY)
     return {camera: load_frames(spec.repo_id or "local/frames", spec.root, camera, spec.episodes, spec.video_backend,
                                 progress, state_key) for camera in det.camera_keys}
 
 
-def _scores(det, frames: dict[str, FrameSet]) -> np.ndarray:
+def _scores(det: CalibratedScorer, frames: dict[str, FrameSet]) -> np.ndarray:
     return combined_score(score_episodes(det, frames))
 
 
-def _false_alarms(det, frames: dict[str, FrameSet]) -> dict:
+def _false_alarms(det: CalibratedScorer, frames: dict[str, FrameSet]) -> dict:
     """Frame false-alarm rate and the share of episodes with a debounced alarm, on nominal episodes."""
     scores, episode_index = _scores(det, frames), next(iter(frames.values())).episode_index
-    rollouts = rollout_metrics(episode_index, None, scores, det.threshold, det.debounce_n, det.debounce_m)
+    debounce = det.make_debouncer()
+    rollouts = rollout_metrics(episode_index, None, scores, det.threshold, debounce.n, debounce.m)
     return {"n_frames": int(scores.size), "frame_false_alarm_rate": float(np.mean(scores >= det.threshold)),
             "n_episodes": rollouts["n_nominal_rollouts"], "episode_alarm_rate": 1.0 - rollouts["tnr"]}
 
@@ -109,7 +113,7 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
     info: dict = {"source": source, "base_detector": str(cfg.detector.path),
                   "checks_compare_with": str(cfg.compare_with or cfg.detector.path), "members": {}}
     for name, member in _members(new).items():
-        if not hasattr(member, "bank"):  # a sharpness member: its nominal statistics are its units, kept as they are
+        if not isinstance(member, AnomalyDetector):  # a sharpness member: its nominal statistics are its units, kept
             info["members"][name] = {"kept": f"a {member.kind} member has no memory bank"}
             continue
         features = member_features(member, added[member.camera_key], cfg.frames)
@@ -126,7 +130,7 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
         frames = _camera_frames(cfg.test, new, cfg.progress)
         labels = next(iter(frames.values())).anomaly
         if labels is None:
-            raise ValueError(f"--test {cfg.test.root or cfg.test.repo_id} has no per-frame 'safety.anomaly' labels")
+            raise ValueError(f"--test {cfg.test.root or cfg.test.repo_id} has no per-frame {ANOMALY_KEY!r} labels")
         info["test"] = {name: frame_metrics(labels, _scores(det, frames), det.threshold)
                         for name, det in (("old", old), ("new", new))}
     new.threshold, new.threshold_info = saved_operating_point

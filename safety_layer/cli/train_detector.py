@@ -8,40 +8,22 @@
         [--sharpness.camera_key=observation.images.wrist]  # + a blur check on the wrist camera
 """
 
-import dataclasses
 from pathlib import Path
 
 import draccus
 
-from safety_layer.detector.report import write_report
-from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
+from safety_layer.detector.train import save_training, train
+from safety_layer.detector.train_config import TrainDetectorConfig
 
 
 def run(cfg: TrainDetectorConfig) -> Path:
-    out = Path(cfg.output_dir)
-    config = dataclasses.asdict(cfg)
-    for option, member in (("motion", "a temporal member"), ("sharpness", "a sharpness member")):
-        if getattr(cfg, option).camera_key is not None and not cfg.camera_keys:
-            raise ValueError(f"{member} (--{option}.camera_key) is judged beside frame detectors: give "
-                             "--camera_keys='[...]' with that camera among them")
-    if cfg.camera_keys:
-        det, report, member_reports = train_multi_camera(cfg)
-    else:
-        (det, report), member_reports = train_detector(cfg), {}
-    det.extra["train_config"] = config
-    det.save_pretrained(out)
-    for key, member_report in member_reports.items():
-        member_config = {**config, "camera_key": member_report["camera_key"], "camera_keys": None}
-        write_report(member_report, out / report["members"][key], member_config)
-    write_report(report, out, config)
-    return out
+    return save_training(train(cfg), cfg)
 
 
 @draccus.wrap()
 def main(cfg: TrainDetectorConfig) -> None:
     out = run(cfg)
-    metrics = (out / "report.md").read_text()
-    print(metrics)
+    print((out / "report.md").read_text())
     print(f"detector written to {out}")
 
 

@@ -3,5 +3,6 @@
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.multi import MultiCameraDetector, load_detector
+from safety_layer.detector.scorer import AnomalyScorer
 
-__all__ = ["AnomalyDetector", "MultiCameraDetector", "NofMDebounce", "load_detector"]
+__all__ = ["AnomalyDetector", "AnomalyScorer", "MultiCameraDetector", "NofMDebounce", "load_detector"]

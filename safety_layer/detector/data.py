@@ -15,12 +15,10 @@ import torch
 from PIL import Image
 from tqdm import tqdm
 
-ANOMALY_KEY = "safety.anomaly"
-ANOMALY_TYPE_KEY = "safety.anomaly_type"
+from safety_layer.labels import ANOMALY_KEY, ANOMALY_TYPE_KEY, ANOMALY_TYPES_FILE
+
 SUCCESS_KEY = "next.success"
-ACTION_KEY = "action"
 STATE_KEY = "observation.state"
-ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
 LOSSLESS_PIX_FMTS = ("yuv444p", "gbrp", "rgb24", "bgr24")
 log = logging.getLogger(__name__)
 
@@ -36,7 +34,6 @@ class FrameSet:
     anomaly_type: np.ndarray | None  # int64 (N,), 0 = none, else 1 + index into type_names
     type_names: list[str]
     success: np.ndarray | None = None  # bool (N,): the dataset's per-frame `next.success`, when it has one
-    actions: np.ndarray | None = None  # float32 (N, A): the action taken from each frame, when recorded
     states: np.ndarray | None = None  # float64 (N, S): the robot state (`load_frames`' state_key), when recorded
 
     def __len__(self) -> int:
@@ -49,7 +46,6 @@ class FrameSet:
             None if self.anomaly_type is None else self.anomaly_type[mask],
             self.type_names,
             None if self.success is None else self.success[mask],
-            None if self.actions is None else self.actions[mask],
             None if self.states is None else self.states[mask],
         )
 
@@ -70,8 +66,7 @@ class FrameSet:
                         np.concatenate([self.frame_index, other.frame_index]),
                         both(self.anomaly, other.anomaly),
                         both(self.anomaly_type, other.anomaly_type) if self.type_names == other.type_names else None,
-                        self.type_names, both(self.success, other.success), both(self.actions, other.actions),
-                        both(self.states, other.states))
+                        self.type_names, both(self.success, other.success), both(self.states, other.states))
 
     def select_episodes(self, episodes) -> "FrameSet":
         return self.select(np.isin(self.episode_index, np.asarray(list(episodes))))
@@ -143,8 +138,6 @@ def load_frames(
         _column(table, ANOMALY_TYPE_KEY).astype(np.int64) if ANOMALY_TYPE_KEY in table.column_names else None
     )
     success = _column(table, SUCCESS_KEY).astype(bool) if SUCCESS_KEY in table.column_names else None
-    actions = (np.asarray(table.column(ACTION_KEY).to_pylist(), dtype=np.float32)
-               if ACTION_KEY in table.column_names else None)
     states = (np.asarray(table.column(state_key).to_pylist(), dtype=np.float64)
               if state_key in table.column_names else None)
     frames = np.empty((table.num_rows, *meta.features[camera_key]["shape"]), dtype=np.uint8)
@@ -163,7 +156,7 @@ def load_frames(
             for r in rows:
                 frames[r] = np.asarray(Image.open(io.BytesIO(image_column[r]["bytes"])).convert("RGB"))
     return FrameSet(frames, episode_index, frame_index, anomaly, anomaly_type, _type_names(ds.root), success,
-                    actions, states)
+                    states)
 
 
 def _to_hwc_uint8(decoded: torch.Tensor) -> np.ndarray:

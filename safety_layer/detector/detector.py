@@ -5,7 +5,7 @@ code hard-coded a threshold far from the checkpoint and bank it had been calibra
 """
 
 import json
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from pathlib import Path
 
 import numpy as np
@@ -16,36 +16,13 @@ from safety_layer.detector.backbone import ResNetTrunk, build_backbone, feature_
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.preprocess import frames_to_tensor, validate_frames, validate_roi
+from safety_layer.detector.scorer import CalibratedScorer
 
 CONFIG_FILE = "config.json"
 BACKBONE_FILE = "backbone.safetensors"
 BANK_FILE = "bank.safetensors"
-RELEASE_BANK_FILE = "release_bank.safetensors"
 MULTI_CAMERA_FILE = "multi_camera.json"
 FORMAT_VERSION = 1
-
-
-def operating_point(threshold_info: dict, method: str | float) -> tuple[float, dict]:
-    """(threshold, threshold_info) for a stored candidate ("conformal", "max_f1", ...) or a given score."""
-    candidates = threshold_info.get("candidates", {})
-    try:
-        value = float(method)
-    except ValueError:
-        value = None
-    if value is not None:
-        if not np.isfinite(value):
-            raise ValueError(f"a threshold must be a finite score, got {method!r}")
-        return value, {"value": value, "method": "given", "candidates": candidates}
-    if method not in candidates:
-        raise ValueError(f"this detector stores no {method!r} threshold; it has {sorted(candidates)}")
-    chosen = candidates[method]
-    return float(chosen["value"]), {**chosen, "candidates": candidates}
-
-
-def start_threshold_of(threshold_info: dict) -> float | None:
-    """The stored `start` operating point (for the safety layer's start check), or None."""
-    start = threshold_info.get("candidates", {}).get("start")
-    return None if start is None else float(start["value"])
 
 
 class _FeaturePass(torch.nn.Module):
@@ -57,17 +34,13 @@ class _FeaturePass(torch.nn.Module):
         return self.trunk.features(x)
 
 
-class DetectorMember(ABC):
-    """What every member of a detector shares, whatever its scores describe: a threshold with the
-    operating points stored beside it, a debounce window, and the views interface the safety layer calls.
-    Subclasses set `kind` and `camera_key` and implement `score(frames)`."""
+class DetectorMember(CalibratedScorer):
+    """What every member of a detector shares, whatever its scores describe: one camera, a threshold with
+    the operating points stored beside it, a debounce window, and the views interface the safety layer
+    calls. Subclasses set `kind` and `camera_key` and implement `score(frames)`."""
 
     kind: str
     camera_key: str
-    threshold: float
-    threshold_info: dict
-    debounce_n: int
-    debounce_m: int
 
     @abstractmethod
     def score(self, frames: np.ndarray) -> np.ndarray:
@@ -77,25 +50,9 @@ class DetectorMember(ABC):
         """Per-frame decisions (no debounce), bool (B,)."""
         return self.score(frames) >= self.threshold
 
-    def use_threshold(self, method: str | float) -> None:
-        """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"),
-        or to a given score (a number, e.g. read off the report's score histogram), so a deployment can trade
-        recall for false alarms without retraining."""
-        self.threshold, self.threshold_info = operating_point(self.threshold_info, method)
-
-    @property
-    def start_threshold(self) -> float | None:
-        """The level an episode's first frames are judged against (`start_conformal_threshold`), if stored."""
-        return start_threshold_of(self.threshold_info)
-
     @property
     def camera_keys(self) -> tuple[str, ...]:
         return (self.camera_key,)
-
-    @property
-    def has_release_check(self) -> bool:
-        """Whether it judges the frame about to let go (`safety_layer.detector.release`): a frame member may."""
-        return False
 
     @property
     def state_keys(self) -> tuple[str, ...]:
@@ -112,10 +69,6 @@ class DetectorMember(ABC):
         if self.camera_key not in views:
             raise KeyError(f"no frames of camera {self.camera_key!r} (got {sorted(views)})")
         return {self.camera_key: self.score(views[self.camera_key])}
-
-    def make_debouncer(self) -> NofMDebounce:
-        """A fresh N-of-M debouncer with the window this detector was calibrated with."""
-        return NofMDebounce(self.debounce_n, self.debounce_m)
 
     def reset(self) -> None:  # noqa: B027 - a no-op default that stateful members override
         """Starts a new episode. A frame detector keeps no state; a temporal one forgets its history."""
@@ -155,9 +108,6 @@ class AnomalyDetector(DetectorMember):
         self.debounce_n, self.debounce_m = debounce_n, debounce_m
         self.batch_size = batch_size
         self.extra = extra or {}
-        # The release check (`safety_layer.detector.release`): a bank of nominal release frames and its level.
-        self.release_bank: MemoryBank | None = None
-        self.release_info: dict | None = None
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}
         # Trace now, so that the first frame at run time is not the one that pays for it.
         self._feature_pass(self._to_tensor(np.zeros((1, *self.frame_hw, 3), np.uint8)))
@@ -174,7 +124,8 @@ class AnomalyDetector(DetectorMember):
         """The trunk's feature pass, run as a TorchScript trace of it. A trace executes without holding
         Python's GIL, so scoring on the safety layer's worker thread no longer stalls a policy whose step
         is many small ops on the other (octo's diffusion loop ran 1.7x slower beside eager scoring, 1.0x
-        beside the trace). It shares the trunk's parameters and gives bit-identical features."""
+        beside the trace; docs/decisions/0005-detector-worker-process.md). It shares the trunk's parameters
+        and gives bit-identical features."""
         key = (tuple(x.shape[1:]), x.device)
         if key not in self._traced:
             with torch.inference_mode(False), torch.no_grad():
@@ -197,28 +148,6 @@ class AnomalyDetector(DetectorMember):
         """Anomaly scores, float32 (B,): distance to the nearest nominal features in z-scored space."""
         return self.bank.score(self.features(frames)).numpy().astype(np.float32)
 
-    def set_release_check(self, bank: MemoryBank, info: dict) -> None:
-        """Gives this member a release check: `bank` of release frames, `info["value"]` its level."""
-        if bank.dim != self.feature_dim:
-            raise ValueError(f"release bank feature dim {bank.dim} does not match the detector's {self.feature_dim}")
-        self.release_bank, self.release_info = bank, info
-
-    @property
-    def has_release_check(self) -> bool:
-        return self.release_bank is not None
-
-    def release_scores(self, frames: np.ndarray) -> np.ndarray:
-        """Distance of uint8 (B, H, W, 3) frames to the nearest nominal release frame, float32 (B,)."""
-        if self.release_bank is None:
-            raise ValueError(f"the {self.camera_key} detector has no release check (train it with "
-                             "--release.camera_key=CAMERA)")
-        return self.release_bank.score(self.features(frames)).numpy().astype(np.float32)
-
-    def release_ratio(self, views: dict[str, np.ndarray]) -> float:
-        """One frame's release score over the release level: >= 1 means it does not look like a nominal
-        release (the safety layer's release check)."""
-        return float(self.release_scores(views[self.camera_key])[0] / self.release_info["value"])
-
     def config_dict(self) -> dict:
         return {
             "format_version": FORMAT_VERSION,
@@ -235,7 +164,6 @@ class AnomalyDetector(DetectorMember):
             "threshold_info": self.threshold_info,
             "debounce": {"n": self.debounce_n, "m": self.debounce_m},
             "bank": self.bank.params(),
-            **({} if self.release_info is None else {"release": self.release_info}),
             **self.extra,
         }
 
@@ -245,9 +173,6 @@ class AnomalyDetector(DetectorMember):
         state = {k: v.detach().cpu().contiguous() for k, v in self.backbone.state_dict().items()}
         save_file(state, str(directory / BACKBONE_FILE))
         save_file({k: v.cpu().contiguous() for k, v in self.bank.tensors().items()}, str(directory / BANK_FILE))
-        if self.release_bank is not None:
-            save_file({k: v.cpu().contiguous() for k, v in self.release_bank.tensors().items()},
-                      str(directory / RELEASE_BANK_FILE))
         (directory / CONFIG_FILE).write_text(json.dumps(self.config_dict(), indent=2, default=float))
         return directory
 
@@ -295,18 +220,13 @@ class AnomalyDetector(DetectorMember):
             spacing=bank_tensors.get("spacing"),
         )
         kind_params = {k: cfg[k] for k in cls.kind_params if k in cfg}  # older artifacts: the defaults
+        # `release`: an older artifact's release check, removed (docs/decisions/0011-removed-options.md); it
+        # and its release_bank.safetensors are ignored.
         known = {"format_version", "kind", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi",
                  "feature_dim", "threshold", "threshold_info", "debounce", "bank", "release", *kind_params}
-        det = cls(
+        return cls(
             backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
             image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
             debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device, roi=cfg.get("roi"),
             extra={k: v for k, v in cfg.items() if k not in known}, **kind_params,
         )
-        if "release" in cfg:
-            if not (directory / RELEASE_BANK_FILE).is_file():
-                raise FileNotFoundError(f"{config_path} has a release check but {directory / RELEASE_BANK_FILE} "
-                                        "is missing: copy the whole detector directory")
-            release = load_file(str(directory / RELEASE_BANK_FILE))
-            det.set_release_check(MemoryBank(release["features"], release["mean"], release["std"]), cfg["release"])
-        return det

@@ -5,6 +5,8 @@ no unguarded nominal run does: after a recovery it resumes from where the layer 
 a scene an anomaly may have left changed (a bowl put back, a bowl moved). Such frames, once a person (or
 the simulator's ground truth) labels them nominal, are ordinary bank entries: their features are
 z-scored with the bank's own statistics, which stay as they are, so the thresholds keep their units.
+The shipped detectors add none: measured in closed loop, the extended banks lost more paired episodes
+than they won (docs/decisions/0015-guarded-views-in-the-bank.md).
 """
 
 import numpy as np
@@ -14,18 +16,19 @@ from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.data import FrameSet
 from safety_layer.detector.detector import AnomalyDetector
 from safety_layer.detector.motion import MotionDetector, lagged_differences, lagged_states
+from safety_layer.labels import ANOMALY_KEY, ANOMALY_TYPE_KEY
 
 FRAME_SELECTIONS = ("nominal", "after_anomaly")
 
 
 def nominal_mask(frames: FrameSet, selection: str = "nominal", history: int = 0) -> np.ndarray:
-    """Frames labelled nominal (`safety.anomaly` false) whose `history` predecessors in the episode are
+    """Frames labelled nominal (`ANOMALY_KEY` false) whose `history` predecessors in the episode are
     labelled nominal too (a temporal member's feature spans them). With `after_anomaly`, only those
     that come after an anomalous frame of their episode: the views reached once an anomaly is over."""
     if selection not in FRAME_SELECTIONS:
         raise ValueError(f"unknown frame selection {selection!r}; choose one of {FRAME_SELECTIONS}")
     if frames.anomaly is None:
-        raise ValueError("the dataset has no per-frame 'safety.anomaly' labels, so its nominal frames are unknown; "
+        raise ValueError(f"the dataset has no per-frame {ANOMALY_KEY!r} labels, so its nominal frames are unknown; "
                          "label the frames a person judged nominal (false) and anomalous (true)")
     keep = np.zeros(len(frames), dtype=bool)
     for episode in frames.episodes:
@@ -48,7 +51,7 @@ def without_episodes_of_types(frames: FrameSet, types: list[str]) -> FrameSet:
     if not types:
         return frames
     if frames.anomaly_type is None:
-        raise ValueError("the dataset has no per-frame 'safety.anomaly_type', so episodes cannot be left out by type")
+        raise ValueError(f"the dataset has no per-frame {ANOMALY_TYPE_KEY!r}, so episodes cannot be left out by type")
     unknown = set(types) - set(frames.type_names)
     if unknown:
         raise ValueError(f"anomaly type(s) {sorted(unknown)} are not among the dataset's types {frames.type_names}")

@@ -5,18 +5,16 @@ a fixed scene camera sees the table (a bowl taken away, flipped or moved while t
 elsewhere), and a temporal member on the fixed camera sees a bowl that is being shaken or pushed.
 Each member keeps its own backbone, bank and statistics. Its score is put in units shared by all
 members, and the frames are anomalous iff the largest member's reaches the combined threshold, which is
-calibrated on the combined scores of the same held-out nominal episodes. Three ways to share units
-(`combination`):
+calibrated on the combined scores of the same held-out nominal episodes. Two ways to share units
+(`combination`, docs/decisions/0004-rank-ratio-combination.md):
 
 - `max_ratio`: a member's score divided by its own per-frame nominal quantile (its `conformal`
   threshold), so the members agree at that one quantile;
-- `min_p`: -log10 of a member's conformal p-value, its score ranked among its own scores of the
-  held-out nominal frames, so the members agree over their whole range: the largest is the smallest
-  p-value. Scores above all of a member's calibration scores share its smallest p-value, 1/(n+1).
-- `rank_ratio`: `min_p`'s rank below the member's normalizer, rescaled to [0, 1), and `max_ratio`'s
-  ratio from the normalizer on. The members agree over their nominal bulk, as with ranks, and scores
-  beyond the calibration range keep their order instead of tying; every threshold >= 1 (the conformal
-  ones) makes the same decisions as `max_ratio`.
+- `rank_ratio`: below the member's normalizer, -log10 of its conformal p-value (its score ranked among
+  its own scores of the held-out nominal frames) rescaled to [0, 1); from the normalizer on,
+  `max_ratio`'s ratio. The members agree over their nominal bulk, as ranks make them, and scores beyond
+  the calibration range keep their order instead of tying; every threshold >= 1 (the conformal ones)
+  makes the same decisions as `max_ratio`.
 
 A sharpness member (`safety_layer.detector.sharpness`) on the wrist camera sees the blur the frame
 members' features are trained to ignore.
@@ -33,14 +31,9 @@ import torch
 from safetensors.numpy import load_file, save_file
 
 from safety_layer.detector.debounce import NofMDebounce
-from safety_layer.detector.detector import (
-    CONFIG_FILE,
-    MULTI_CAMERA_FILE,
-    AnomalyDetector,
-    operating_point,
-    start_threshold_of,
-)
+from safety_layer.detector.detector import CONFIG_FILE, MULTI_CAMERA_FILE, AnomalyDetector, DetectorMember
 from safety_layer.detector.motion import MotionDetector
+from safety_layer.detector.scorer import AnomalyScorer, CalibratedScorer
 from safety_layer.detector.sharpness import SharpnessDetector
 
 FORMAT_VERSION = 1
@@ -49,11 +42,10 @@ DETECTOR_KINDS = {cls.kind: cls for cls in (AnomalyDetector, MotionDetector, Sha
 MEMBER_SUFFIXES = {MotionDetector.kind: "_motion", SharpnessDetector.kind: "_sharpness"}
 CALIBRATION_SCORES_FILE = "calibration_scores.safetensors"
 COMBINATIONS = {"max_ratio": "max over members of score / member normalizer",
-                "min_p": "-log10 of the smallest conformal p-value over members",
                 "rank_ratio": "max over members of the conformal rank below the member normalizer (in [0, 1)), "
                               "score / member normalizer from it on"}
 # Combinations that rank a member's scores among its held-out nominal calibration scores.
-RANKED_COMBINATIONS = ("min_p", "rank_ratio")
+RANKED_COMBINATIONS = ("rank_ratio",)
 
 
 def combined_score(member_scores: dict[str, np.ndarray]) -> np.ndarray:
@@ -98,26 +90,22 @@ def rank_ratio_units(scores, normalizer: float, calibration: np.ndarray) -> np.n
 def member_units(raw_scores: dict[str, np.ndarray], combination: str, normalizers: dict[str, float],
                  calibration_scores: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """Each member's raw score in the units its combination shares (float64): score / normalizer for
-    `max_ratio`, -log10 of its conformal p-value among its calibration scores for `min_p`, the two
-    joined at the normalizer for `rank_ratio`. NaN scores stay NaN, so a frame no member can judge is
-    not counted as nominal."""
+    `max_ratio`, -log10 of its conformal p-value among its calibration scores joined to that ratio at
+    the normalizer for `rank_ratio`. NaN scores stay NaN, so a frame no member can judge is not counted
+    as nominal."""
     if combination == "max_ratio":
         return {name: np.asarray(s, dtype=np.float64) / normalizers[name] for name, s in raw_scores.items()}
-    if combination == "min_p":
-        return {name: _nan_kept(s, -np.log10(conformal_p_values(s, calibration_scores[name])))
-                for name, s in raw_scores.items()}
     if combination == "rank_ratio":
         return {name: rank_ratio_units(s, normalizers[name], calibration_scores[name]) for name, s in raw_scores.items()}
     raise ValueError(f"unknown combination {combination!r}; choose one of {sorted(COMBINATIONS)}")
 
 
-def score_episodes(det, frames: dict) -> dict[str, np.ndarray]:
+def score_episodes(det: AnomalyScorer, frames: dict) -> dict[str, np.ndarray]:
     """{member: scores} of whole recorded episodes, scored one episode at a time and in order (a temporal
     member keeps history within an episode) through `score_views`, as the safety layer scores them.
-    `frames`: {camera key: FrameSet} of the same frames, whose states a state-conditioned member gets;
-    `det`: any detector with `score_views`."""
+    `frames`: {camera key: FrameSet} of the same frames, whose states a state-conditioned member gets."""
     first = next(iter(frames.values()))
-    state_keys = getattr(det, "state_keys", ())
+    state_keys = det.state_keys
     if state_keys and first.states is None:
         raise ValueError(f"the detector judges frames with {list(state_keys)}, which the frames' dataset does not hold")
     out: dict[str, np.ndarray] = {}
@@ -143,27 +131,26 @@ def member_dirname(name: str) -> str:
     return name.rsplit(".", 1)[-1]
 
 
-def member_name(det: AnomalyDetector) -> str:
+def member_name(det: DetectorMember) -> str:
     """The name a member goes by: its camera key, or for a temporal or sharpness member `motion_member_name`
     or `sharpness_member_name` of it."""
-    kind = getattr(det, "kind", AnomalyDetector.kind)  # any scorer with a camera_key can be a frame member
-    return det.camera_key + MEMBER_SUFFIXES.get(kind, "")
+    return det.camera_key + MEMBER_SUFFIXES.get(det.kind, "")
 
 
-class MultiCameraDetector:
-    """Named `AnomalyDetector`s (per camera, and temporal); anomalous iff the largest member's score, in
-    the units `combination` gives them, reaches the threshold. `min_p` and `rank_ratio` need each member's
-    scores of the held-out nominal calibration frames (`calibration_scores`); with `max_ratio` they are
-    optional (the trainer stores them either way)."""
+class MultiCameraDetector(CalibratedScorer):
+    """Named `DetectorMember`s (per camera, temporal, sharpness); anomalous iff the largest member's score,
+    in the units `combination` gives them, reaches the threshold. `rank_ratio` needs each member's scores
+    of the held-out nominal calibration frames (`calibration_scores`); with `max_ratio` they are optional
+    (the trainer stores them either way)."""
 
-    def __init__(self, members: dict[str, AnomalyDetector], normalizers: dict[str, float], threshold: float = 1.0,
+    def __init__(self, members: dict[str, DetectorMember], normalizers: dict[str, float], threshold: float = 1.0,
                  threshold_info: dict | None = None, debounce_n: int = 2, debounce_m: int = 3, extra: dict | None = None,
                  combination: str = "max_ratio", calibration_scores: dict[str, np.ndarray] | None = None):
         if len(members) < 2:
             raise ValueError(f"a multi-camera detector needs >= 2 members, got {sorted(members)}")
         for name, det in members.items():
             if member_name(det) != name:
-                raise ValueError(f"member {name!r} is a {getattr(det, 'kind', 'frame')} detector of camera "
+                raise ValueError(f"member {name!r} is a {det.kind} detector of camera "
                                  f"{det.camera_key!r}, so its name must be {member_name(det)!r}")
         if set(normalizers) != set(members):
             raise ValueError(f"normalizers for {sorted(normalizers)} but members {sorted(members)}")
@@ -191,7 +178,7 @@ class MultiCameraDetector:
     @property
     def state_keys(self) -> tuple[str, ...]:
         """Non-image observation keys some member needs in the views (a state-conditioned temporal one)."""
-        return tuple(dict.fromkeys(k for det in self.members.values() for k in getattr(det, "state_keys", ())))
+        return tuple(dict.fromkeys(k for det in self.members.values() for k in det.state_keys))
 
     @property
     def history_keys(self) -> tuple[str, ...]:
@@ -225,29 +212,6 @@ class MultiCameraDetector:
     def is_anomalous(self, views: dict[str, np.ndarray]) -> np.ndarray:
         return self.score(views) >= self.threshold
 
-    def use_threshold(self, method: str | float) -> None:
-        """A stored operating point of the combined score ("conformal", "max_f1", ...) or a given value."""
-        self.threshold, self.threshold_info = operating_point(self.threshold_info, method)
-
-    def make_debouncer(self) -> NofMDebounce:
-        return NofMDebounce(self.debounce_n, self.debounce_m)
-
-    @property
-    def has_release_check(self) -> bool:
-        return any(getattr(det, "has_release_check", False) for det in self.members.values())
-
-    def release_ratio(self, views: dict[str, np.ndarray]) -> float:
-        """The largest release ratio of the members with a release check (>= 1: not a nominal release)."""
-        ratios = [det.release_ratio(views) for det in self.members.values() if getattr(det, "has_release_check", False)]
-        if not ratios:
-            raise ValueError("no member of this detector has a release check")
-        return max(ratios)
-
-    @property
-    def start_threshold(self) -> float | None:
-        """The combined score's `start` operating point, if stored."""
-        return start_threshold_of(self.threshold_info)
-
     def save_pretrained(self, directory: str | Path) -> Path:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
@@ -276,7 +240,11 @@ class MultiCameraDetector:
             if not (directory / subdir / CONFIG_FILE).is_file():
                 raise FileNotFoundError(f"{path} lists member {name!r} in {directory / subdir}, which holds no detector")
             members[name] = _load_member(directory / subdir, device)
-        combination = cfg.get("combination", "max_ratio")  # artifacts written before min_p existed
+        combination = cfg.get("combination", "max_ratio")  # artifacts written before combinations were selectable
+        if combination not in COMBINATIONS:
+            raise ValueError(f"{path} combines its members by {combination!r}, which this version does not have "
+                             f"(it has {sorted(COMBINATIONS)}; min_p was removed, docs/decisions/0011-removed-options.md): "
+                             "retrain the detector")
         calibration = directory / CALIBRATION_SCORES_FILE
         if combination in RANKED_COMBINATIONS and not calibration.is_file():
             raise FileNotFoundError(f"{path} combines its members by {combination}, which needs their calibration scores in "
@@ -301,7 +269,7 @@ def _checked_calibration_scores(calibration_scores: dict | None, members: dict, 
     return checked
 
 
-def _load_member(directory: Path, device) -> AnomalyDetector:
+def _load_member(directory: Path, device) -> DetectorMember:
     """The detector of whichever kind `directory`'s config names."""
     config = directory / CONFIG_FILE
     if not config.is_file():
@@ -312,8 +280,8 @@ def _load_member(directory: Path, device) -> AnomalyDetector:
     return DETECTOR_KINDS[kind].from_pretrained(directory, device=device)
 
 
-def load_detector(directory: str | Path, *, device: str | torch.device = "cpu"):
-    """An `AnomalyDetector` (of any kind) or a `MultiCameraDetector`, whichever `directory` holds."""
+def load_detector(directory: str | Path, *, device: str | torch.device = "cpu") -> DetectorMember | MultiCameraDetector:
+    """A `DetectorMember` (of any kind) or a `MultiCameraDetector`, whichever `directory` holds."""
     if (Path(directory) / MULTI_CAMERA_FILE).is_file():
         return MultiCameraDetector.from_pretrained(directory, device=device)
     return _load_member(Path(directory), device)

@@ -1,21 +1,68 @@
 """The training report beside the artifact: report.json, report.md, a PR curve and a score histogram."""
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from sklearn.metrics import precision_recall_curve
 
+from safety_layer.detector.data import FrameSet
 
-def _plots(report: dict, out: Path) -> list[str]:
+
+@dataclass
+class TrainingReport:
+    """What one training of a member or of a multi-camera detector measured. `to_json` gives report.json;
+    `scores` (each split's float64 scores) are summarised there and drawn in the plots. A member's report
+    has a `roi`; a multi-camera detector's has `members`, `normalizers` and `combination`."""
+
+    splits: dict
+    test_source: str
+    camera_key: str
+    frame_hw: list[int]
+    metrics: dict
+    scores: dict[str, np.ndarray | None]
+    timings: dict
+    roi: list[float] | None = None
+    dino: dict | None = None  # the DINO fine-tuning's losses and sizes, when the member was fine-tuned
+    motion: dict | None = None  # a temporal member's lag and state conditioning
+    score_unit: str | None = None  # what the score measures, when it is not a frame member's kNN distance
+    without_finetuning: dict | None = None  # the metrics of the same member without DINO fine-tuning
+    without_finetuning_scores: dict[str, np.ndarray | None] | None = None
+    members: dict[str, str] | None = None  # member name -> its subdirectory
+    normalizers: dict[str, float] | None = None
+    combination: str | None = None
+
+    @property
+    def is_ensemble(self) -> bool:
+        return self.members is not None
+
+    def to_json(self, config: dict) -> dict:
+        """report.json's content: the fields that are not None (a member's `roi` always), a summary of the
+        scores, and the training's `config`."""
+        fields = {"splits": self.splits, "without_finetuning": self.without_finetuning, "dino": self.dino,
+                  "test_source": self.test_source, "camera_key": self.camera_key, "frame_hw": self.frame_hw,
+                  "members": self.members, "normalizers": self.normalizers, "combination": self.combination,
+                  "motion": self.motion, "score_unit": self.score_unit, "metrics": self.metrics,
+                  "timings": self.timings}
+        out = {k: v for k, v in fields.items() if v is not None}
+        if not self.is_ensemble:
+            out["roi"] = self.roi
+        out["score_summary"] = {
+            k: {"n": len(v), "mean": float(np.mean(v)), "p50": float(np.median(v)), "p99": float(np.quantile(v, 0.99))}
+            for k, v in self.scores.items() if v is not None}
+        out["config"] = config
+        return out
+
+
+def _plots(report: dict, scores: dict, val_test: FrameSet | None, out: Path) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     written = []
-    scores, threshold = report["scores"], report["metrics"]["threshold"]["value"]
-    val_test = report.get("val_test")
+    threshold = report["metrics"]["threshold"]["value"]
     if val_test is not None and val_test.anomaly.any() and (~val_test.anomaly).any():
         precision, recall, _ = precision_recall_curve(val_test.anomaly, scores["val_test"])
         fig, ax = plt.subplots(figsize=(5, 4))
@@ -64,17 +111,13 @@ def _table(rows: dict, columns: list[str]) -> list[str]:
     return lines
 
 
-def write_report(report: dict, out: Path, config: dict) -> None:
+def write_report(training: TrainingReport, out: Path, config: dict, val_test: FrameSet | None) -> None:
+    """Writes report.json, report.md and the plots into `out`; `val_test`: the labelled held-out frames
+    the metrics come from (for the PR curve), or None."""
     out = Path(out)
-    plots = _plots(report, out)
-    in_memory = ("scores", "val_test", "without_finetuning_scores", "frame_sets", "without_finetuning_backbone")
-    serialisable = {k: v for k, v in report.items() if k not in in_memory}
-    serialisable["score_summary"] = {
-        k: {"n": len(v), "mean": float(np.mean(v)), "p50": float(np.median(v)), "p99": float(np.quantile(v, 0.99))}
-        for k, v in report["scores"].items() if v is not None
-    }
-    serialisable["config"] = config
-    (out / "report.json").write_text(json.dumps(serialisable, indent=2, default=float))
+    report = training.to_json(config)
+    plots = _plots(report, training.scores, val_test, out)
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
 
     metrics, timings = report["metrics"], report["timings"]
     thr = metrics["threshold"]
@@ -86,8 +129,7 @@ def write_report(report: dict, out: Path, config: dict) -> None:
         "",
     ]
     if "members" in report:
-        unit = {"min_p": "ranked among its own calibration scores, as -log10 of its conformal p-value",
-                "rank_ratio": "ranked among its own calibration scores below its normalizer (in [0, 1)) and divided "
+        unit = {"rank_ratio": "ranked among its own calibration scores below its normalizer (in [0, 1)) and divided "
                               "by it from there on"}.get(report.get("combination"), "divided by its normalizer")
         lines += [f"Members judged together (`{report.get('combination', 'max_ratio')}`: anomalous iff any member's "
                   f"score, {unit}, reaches the threshold); each member's own report is in its directory:", ""]
@@ -131,16 +173,6 @@ def write_report(report: dict, out: Path, config: dict) -> None:
         if "test_first_frames" in start:
             lines += _table({"first frames": start["test_first_frames"]},
                             ["n_frames", "n_anomalous", "precision", "recall", "false_positive_rate"])
-    if "release_check" in metrics:
-        release = metrics["release_check"]
-        lines += ["", f"Release check (the frame at which the gripper first opens, against {release['bank_size']} "
-                  f"release frames of {release['bank_episodes']} bank episodes): level {release['threshold']:.4g}, "
-                  f"false-alarm rate {release['calibration_false_alarm_rate']:.3f} on "
-                  f"{release['calibration_episodes']} calibration releases"
-                  + ("." if "test_release_frames" not in release else "; on the test episodes' release frames:"), ""]
-        if "test_release_frames" in release:
-            lines += _table({"release frames": release["test_release_frames"]},
-                            ["n_frames", "n_anomalous", "precision", "recall", "false_positive_rate", "auroc"])
     if "test_by_candidate" in metrics:
         lines += ["", "Every candidate on the held-out frames (TNR on the nominal calibration rollouts):", ""]
         rows = {}

@@ -2,7 +2,8 @@
 
 A single-camera member (`DetectorMember`), a multi-member ensemble (`MultiCameraDetector`) and a
 detector scoring in a worker process (`DetectorProcess`) all implement it, so the layer never probes a
-detector for optional attributes (docs/decisions/0003-one-detector-interface.md).
+detector for optional attributes (docs/decisions/0003-one-detector-interface.md). The two in-process
+kinds share `CalibratedScorer`: the operating points stored with the artifact and the debounce window.
 """
 
 from abc import ABC, abstractmethod
@@ -59,3 +60,58 @@ class AnomalyScorer(ABC):
 
     def close(self) -> None:  # noqa: B027 - only a detector holding a process or threads overrides it
         """Releases what the detector holds (a worker process); a no-op for an in-process detector."""
+
+
+def operating_point(threshold_info: dict, method: str | float) -> tuple[float, dict]:
+    """(threshold, threshold_info) for a stored candidate ("conformal", "max_f1", ...) or a given score."""
+    candidates = threshold_info.get("candidates", {})
+    try:
+        value = float(method)
+    except ValueError:
+        value = None
+    if value is not None:
+        if not np.isfinite(value):
+            raise ValueError(f"a threshold must be a finite score, got {method!r}")
+        return value, {"value": value, "method": "given", "candidates": candidates}
+    if method not in candidates:
+        raise ValueError(f"this detector stores no {method!r} threshold; it has {sorted(candidates)}")
+    chosen = candidates[method]
+    return float(chosen["value"]), {**chosen, "candidates": candidates}
+
+
+def start_threshold_of(threshold_info: dict) -> float | None:
+    """The stored `start` operating point (for the safety layer's start check), or None."""
+    start = threshold_info.get("candidates", {}).get("start")
+    return None if start is None else float(start["value"])
+
+
+class CalibratedScorer(AnomalyScorer):
+    """An in-process scorer that keeps its operating points: the threshold in use, every candidate the
+    training stored beside it (`threshold_info`), and the debounce window they were calibrated with.
+    Subclasses set `threshold`, `threshold_info`, `debounce_n` and `debounce_m` in their constructor."""
+
+    threshold_info: dict
+    debounce_n: int
+    debounce_m: int
+
+    @property
+    def threshold(self) -> float:
+        return self._threshold
+
+    @threshold.setter
+    def threshold(self, value: float) -> None:
+        self._threshold = float(value)
+
+    @property
+    def start_threshold(self) -> float | None:
+        """The stored `start` operating point (`start_conformal_threshold`), or None."""
+        return start_threshold_of(self.threshold_info)
+
+    def use_threshold(self, method: str | float) -> None:
+        """Switches to another operating point stored with the artifact (e.g. "conformal" or "max_f1"), or
+        to a given score (a number, e.g. read off the report's score histogram), so a deployment can trade
+        recall for false alarms without retraining."""
+        self.threshold, self.threshold_info = operating_point(self.threshold_info, method)
+
+    def make_debouncer(self) -> NofMDebounce:
+        return NofMDebounce(self.debounce_n, self.debounce_m)

@@ -5,7 +5,8 @@ The safety layer scores a frame on its thread while the policy computes its acti
 many small ops (a transformer with a diffusion head) and a detector of several members both spend part
 of a step in Python between kernels, and two threads of one process take turns there. In its own
 process the detector runs on the other core, and the layer's thread waits on a pipe, which releases the
-GIL (`eval/bench_layer_overhead.py` measures the two side by side).
+GIL (docs/decisions/0005-detector-worker-process.md; `eval/bench_layer_overhead.py` measures the two
+side by side).
 
 `DetectorProcess` is a drop-in `AnomalyScorer`: the layer calls it as it calls the detector itself. An
 error the detector raises in the worker is raised again in the caller, so the layer holds still as for
@@ -31,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from safety_layer.detector.debounce import NofMDebounce
+from safety_layer.detector.scorer import AnomalyScorer, CalibratedScorer
 
 
 class DetectorProcessError(RuntimeError):
@@ -87,15 +89,19 @@ def _receive(fd: int, deadline: float | None = None):
     return pickle.loads(_read_exactly(fd, length, deadline))
 
 
-def _describe(detector) -> dict:
+def _describe(detector: CalibratedScorer) -> dict:
     """What the layer reads off a detector without scoring: cheap, fixed until `use_threshold`."""
-    state_keys = tuple(getattr(detector, "state_keys", ()))
-    return {"camera_keys": tuple(detector.camera_keys), "state_keys": state_keys,
-            "history_keys": tuple(getattr(detector, "history_keys", (*detector.camera_keys, *state_keys))),
-            "threshold": float(detector.threshold), "threshold_info": dict(getattr(detector, "threshold_info", {})),
-            "start_threshold": getattr(detector, "start_threshold", None),
-            "has_release_check": bool(getattr(detector, "has_release_check", False)),
-            "debounce": (detector.debounce_n, detector.debounce_m)}
+    debounce = detector.make_debouncer()
+    return {"camera_keys": tuple(detector.camera_keys), "state_keys": tuple(detector.state_keys),
+            "history_keys": tuple(detector.history_keys), "threshold": float(detector.threshold),
+            "threshold_info": dict(detector.threshold_info), "start_threshold": detector.start_threshold,
+            "debounce": (debounce.n, debounce.m)}
+
+
+def _calls(detector: CalibratedScorer) -> dict:
+    """The calls the parent may send, by name: the interface's, and the switch of operating point."""
+    return {"score_views": detector.score_views, "observe": detector.observe, "reset": detector.reset,
+            "use_threshold": detector.use_threshold}
 
 
 def _serve(requests: int, replies: int, directory: str, threshold: str | float | None, torch_threads: int) -> None:
@@ -110,6 +116,7 @@ def _serve(requests: int, replies: int, directory: str, threshold: str | float |
         if threshold is not None:
             detector.use_threshold(threshold)
         _send(replies, ("ok", _describe(detector)))
+        calls = _calls(detector)
     except BrokenPipeError:  # the parent closed before the load finished
         return
     except Exception as error:
@@ -122,7 +129,7 @@ def _serve(requests: int, replies: int, directory: str, threshold: str | float |
             except EOFError:  # the parent closed the pipe or exited
                 return
             try:
-                result = getattr(detector, method)(*args)
+                result = calls[method](*args)
                 reply = ("ok", (result, _describe(detector) if method == "use_threshold" else None))
             except Exception as error:
                 reply = ("error", type(error).__name__, str(error), traceback.format_exc())
@@ -144,13 +151,15 @@ def _worker_error(kind: str, message: str, worker_traceback: str) -> Exception:
 
 
 def _worker_env() -> dict[str, str]:
-    """The parent's environment, with this package importable even where the parent put it on sys.path itself."""
-    package_root = str(Path(__file__).resolve().parents[2])
-    path = os.environ.get("PYTHONPATH")
-    return {**os.environ, "PYTHONPATH": package_root if not path else os.pathsep.join([package_root, path])}
+    """The parent's environment, with the parent's import path as the worker's: the worker imports
+    safety_layer (and the rest) from wherever this process did, an installed wheel, an editable checkout
+    or an entry the caller put on sys.path, whatever its working directory (started with -P, the worker
+    does not put its working directory first)."""
+    path = [os.path.abspath(entry) if entry else os.getcwd() for entry in sys.path]
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(dict.fromkeys(path))}
 
 
-class DetectorProcess:
+class DetectorProcess(AnomalyScorer):
     """The detector saved in `directory` (any kind `load_detector` reads), at operating point `threshold`
     (None: its default), scoring in a worker process. The worker starts loading at once, and the first
     use waits for it (a fresh interpreter imports torch in several seconds, which the caller can spend
@@ -170,7 +179,7 @@ class DetectorProcess:
         request_read, request_write = os.pipe()
         reply_read, reply_write = os.pipe()
         self._process = subprocess.Popen(
-            [sys.executable, "-m", __name__, str(request_read), str(reply_write), self.directory,
+            [sys.executable, "-P", "-m", __name__, str(request_read), str(reply_write), self.directory,
              json.dumps(threshold), str(torch_threads)], pass_fds=(request_read, reply_write), env=_worker_env())
         os.close(request_read)
         os.close(reply_write)
@@ -210,10 +219,6 @@ class DetectorProcess:
     def start_threshold(self) -> float | None:
         return self._ready()["start_threshold"]
 
-    @property
-    def has_release_check(self) -> bool:
-        return self._ready()["has_release_check"]
-
     def make_debouncer(self) -> NofMDebounce:
         return NofMDebounce(*self._ready()["debounce"])
 
@@ -228,9 +233,6 @@ class DetectorProcess:
 
     def reset(self) -> None:
         self._call("reset")
-
-    def release_ratio(self, views: dict[str, np.ndarray]) -> float:
-        return self._call("release_ratio", views)
 
     def use_threshold(self, method: str | float) -> None:
         self._call("use_threshold", method)

@@ -9,11 +9,14 @@ from synth_data import features
 
 from safety_layer import AnomalyDetector, MultiCameraDetector, load_detector
 from safety_layer.cli.train_detector import run
+from safety_layer.detector import train as train_module
 from safety_layer.detector.data import load_frames, lossy_video_note
+from safety_layer.detector.detector import AnomalyDetector as FrameMember
 from safety_layer.detector.motion import MotionDetector, lagged_states
 from safety_layer.detector.sharpness import SharpnessDetector
 from safety_layer.detector.threshold import conformal_threshold
-from safety_layer.detector.train import TrainDetectorConfig, train_detector, train_multi_camera
+from safety_layer.detector.train import train_detector, train_multi_camera
+from safety_layer.detector.train_config import TrainDetectorConfig
 
 CAM = "observation.images.wrist"
 
@@ -167,7 +170,7 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
         f"--camera_keys=[{wrist},{scene}]", f"--camera_rois={{{scene}: [0.5, 0, 1, 1]}}",
         f"--sparse_scaling_cameras=[{wrist}]", f"--motion.camera_key={wrist}", "--motion.lag=2",
-        f"--sharpness.camera_key={wrist}", "--sharpness.false_alarm_rate=0.1", f"--release.camera_key={wrist}", "--release.gripper_action_index=6", "--release.false_alarm_rate=0.5",
+        f"--sharpness.camera_key={wrist}", "--sharpness.false_alarm_rate=0.1",
         "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8",
         "--dino.max_frames=16", "--dino.n_local_views=0", "--dino.output_dim=256",
         "--threshold.false_alarm_rate=0.25", "--threshold.start_false_alarm_rate=0.5", "--progress=false",
@@ -188,12 +191,9 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
     # The scene camera judges its region of interest only, the wrist camera its whole frame.
     assert det.members[scene].roi == (0.5, 0.0, 1.0, 1.0) and det.members[wrist].roi is None
     # Only the named camera's frame member scales its scores by the bank's spacing, and keeps it on reload.
-    assert [k for k, m in det.members.items() if hasattr(m, "bank") and m.bank.sparse_scaling] == [wrist]
+    assert [k for k, m in det.members.items() if isinstance(m, FrameMember) and m.bank.sparse_scaling] == [wrist]
     assert det.members[wrist].bank.spacing.shape == (len(det.members[wrist].bank),)
     assert "region of interest [0.5, 0.0, 1.0, 1.0]" in (out / "scene" / "report.md").read_text()
-    # Only the named camera keeps a release bank: the 3 bank episodes' first open frame and the 2 before each.
-    assert [k for k, m in det.members.items() if m.has_release_check] == [wrist] and det.has_release_check
-    assert len(det.members[wrist].release_bank) == 9 and "Release check" in (out / "wrist" / "report.md").read_text()
     report = json.loads((out / "report.json").read_text())
     members = {k: json.loads((out / sub / "report.json").read_text()) for k, sub in report["members"].items()}
     # Each camera's unit is its own conformal threshold; the combination is calibrated on the same frames.
@@ -219,9 +219,6 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
                       + [motion.score(views[wrist]) / det.normalizers[wrist_motion]]
                       + [det.members[wrist_sharpness].score(views[wrist]) / det.normalizers[wrist_sharpness]], axis=0)
     np.testing.assert_allclose(combined, expected, rtol=1e-6)
-    one = {k: v[:1] for k, v in views.items()}
-    level = det.members[wrist].release_info["value"]
-    assert det.release_ratio(one) == pytest.approx(det.members[wrist].release_scores(one[wrist])[0] / level)
     with pytest.raises(ValueError, match="must be one of camera_keys"):
         train_multi_camera(replace(cfg, motion=replace(cfg.motion, camera_key="observation.images.front")))
     with pytest.raises(ValueError, match="sharpness.camera_key 'observation.images.front' must be one of"):
@@ -232,13 +229,6 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         train_multi_camera(replace(cfg, camera_rois={"observation.images.front": [0.5, 0, 1, 1]}))
     with pytest.raises(KeyError, match="sparse_scaling_cameras names 'observation.images.front'"):
         train_multi_camera(replace(cfg, sparse_scaling_cameras=["observation.images.front"]))
-    with pytest.raises(KeyError, match="release.camera_key names 'observation.images.front'"):
-        train_multi_camera(replace(cfg, release=replace(cfg.release, camera_key="observation.images.front")))
-
-
-def _min_p_by_hand(det, scores: dict) -> np.ndarray:
-    """-log10 of each frame's smallest p-value among the members: (1 + #calibration >= s) / (n + 1)."""
-    return np.max([-np.log10(_p_by_hand(det.calibration_scores[k], scores[k])) for k in det.members], axis=0)
 
 
 def _rank_ratio_by_hand(det, scores: dict) -> np.ndarray:
@@ -255,9 +245,8 @@ def _p_by_hand(calibration: np.ndarray, scores: np.ndarray) -> np.ndarray:
     return (1 + (calibration[None, :] >= scores[:, None]).sum(1)) / (len(calibration) + 1)
 
 
-@pytest.mark.parametrize("combination, by_hand", [("min_p", _min_p_by_hand), ("rank_ratio", _rank_ratio_by_hand)])
-def test_a_ranked_combination_ranks_each_member_among_its_calibration_scores(synth_video_datasets, tmp_path,
-                                                                            combination, by_hand):
+def test_a_ranked_combination_ranks_each_member_among_its_calibration_scores(synth_video_datasets, tmp_path):
+    combination, by_hand = "rank_ratio", _rank_ratio_by_hand
     nominal, val = synth_video_datasets
     scene = "observation.images.scene"
     args = [f"--dataset.root={nominal}", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
@@ -315,3 +304,38 @@ def test_a_state_conditioned_temporal_member_is_trained_on_the_states_at_both_en
     assert combined.shape == (first.sum(),) and (combined >= offline - 1e-5).all()
     with pytest.raises(ValueError, match="needs --motion.state_indices"):
         run(draccus.parse(TrainDetectorConfig, args=[*args, "--motion.state_indices=[]"]))
+
+
+def test_a_multi_camera_training_draws_its_splits_once_and_every_member_sees_the_same_episodes(
+        synth_video_datasets, tmp_path, monkeypatch):
+    nominal, val = synth_video_datasets
+    scene = "observation.images.scene"
+    drawn, split_datasets = [], train_module.split_datasets
+
+    def counted(*args, **kwargs):
+        drawn.append(split_datasets(*args, **kwargs))
+        return drawn[-1]
+
+    monkeypatch.setattr(train_module, "split_datasets", counted)
+    trained = train_multi_camera(draccus.parse(TrainDetectorConfig, args=[
+        f"--dataset.root={nominal}", "--dataset.episodes=[0,1]", f"--rollouts.root={nominal}",
+        "--rollouts.episodes=[2,3]", f"--val.root={val}", f"--output_dir={tmp_path / 'det'}",
+        f"--camera_keys=[{CAM},{scene}]", f"--motion.camera_key={scene}", "--motion.lag=2",
+        f"--sharpness.camera_key={CAM}", "--sharpness.false_alarm_rate=0.25", "--backbone.image_size=32",
+        "--dino.enabled=false", "--threshold.method=conformal", "--threshold.calibration_fraction=0.5",
+        "--threshold.false_alarm_rate=0.25", "--progress=false"]))
+    assert len(drawn) == 1
+    splits = drawn[0]
+    # The members' reports list the episodes of that one split: both dataset episodes and one rollout
+    # episode (renumbered after them) in the bank, the other rollout calibrating, val cut in two.
+    assert list(trained.member_reports) == [CAM, scene, f"{scene}_motion", f"{CAM}_sharpness"]
+    expected = trained.report.splits
+    assert expected["bank_episodes"] == [0, 1, 2 + int(splits.rollout_bank[0])]
+    assert expected["calibration_episodes"] == splits.calibration.tolist()
+    assert expected["val_fit_episodes"] == splits.val_fit.tolist()
+    assert expected["val_test_episodes"] == splits.val_test.tolist()
+    for report in trained.member_reports.values():
+        assert report.splits == expected
+    # Every member was calibrated on the same calibration frames.
+    n_calibration = {name: r.metrics["calibration_frames"]["n_frames"] for name, r in trained.member_reports.items()}
+    assert set(n_calibration.values()) == {16}

@@ -38,6 +38,22 @@ def test_save_load_round_trip_gives_identical_scores(detector, synth_frames, tmp
     assert config["feature_dim"] == 512 and config["frame_hw"] == [128, 128] and config["threshold"] == 12.5
 
 
+def test_an_artifact_with_a_release_bank_from_before_its_removal_loads_and_ignores_it(detector, synth_frames,
+                                                                                     tmp_path):
+    _, nominal, _ = synth_frames
+    directory = detector.save_pretrained(tmp_path / "det")
+    config = json.loads((directory / "config.json").read_text())
+    release = {"value": 3.0, "method": "conformal_release"}
+    (directory / "config.json").write_text(json.dumps({**config, "release": release}))
+    (directory / "release_bank.safetensors").write_bytes(b"a release bank of an older version")
+    loaded = AnomalyDetector.from_pretrained(directory)
+    np.testing.assert_array_equal(loaded.score(nominal), detector.score(nominal))
+    assert "release" not in loaded.extra and "release" not in loaded.config_dict()
+    loaded.save_pretrained(tmp_path / "again")
+    assert "release" not in json.loads((tmp_path / "again" / "config.json").read_text())
+    assert not (tmp_path / "again" / "release_bank.safetensors").exists()
+
+
 def test_mid_level_feature_layer_is_the_pooled_stage_output_and_survives_save_load(synth_frames, tmp_path):
     bank, nominal, occluded = synth_frames
     det = make_detector(bank, feature_layer="layer2")

@@ -16,7 +16,7 @@ from safety_layer.detector.extend import extend_bank, member_features, nominal_m
 from safety_layer.detector.motion import MotionDetector, lagged_differences
 from safety_layer.detector.multi import sharpness_member_name
 from safety_layer.detector.sharpness import SharpnessDetector
-from safety_layer.detector.train import DatasetSpec
+from safety_layer.detector.train_config import DatasetSpec
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
 

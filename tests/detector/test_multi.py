@@ -1,5 +1,5 @@
-"""MultiCameraDetector: per-member units (ratios, conformal p-values or both), any member's anomaly counts, save/load,
-clear errors."""
+"""MultiCameraDetector: per-member units (ratios, or ranks joined to ratios), any member's anomaly counts,
+save/load, clear errors."""
 
 import json
 
@@ -81,23 +81,6 @@ def test_conformal_p_values_rank_a_score_among_the_calibration_scores():
     np.testing.assert_allclose(conformal_p_values([0.5, 2.0, 9.0], calibration), [1.0, 0.8, 0.2])
 
 
-def test_min_p_puts_members_with_different_tails_in_the_same_units():
-    rng = np.random.default_rng(0)
-    # One member's nominal scores are light-tailed, the other's heavy-tailed and on another scale: a ratio
-    # to each one's 1 % quantile agrees only at that quantile, a rank agrees everywhere.
-    light, heavy = rng.normal(1.0, 0.1, 4000), 5.0 * rng.standard_exponential(4000)
-    calibration = {WRIST: light[:2000], SCENE: heavy[:2000]}
-    fresh = {WRIST: light[2000:], SCENE: heavy[2000:]}
-    units = member_units(fresh, "min_p", {WRIST: 1.0, SCENE: 1.0}, calibration)
-    # Each member alone alarms on about the same share of fresh nominal frames at any level.
-    for level in (1.0, 2.0):
-        rates = [np.mean(units[name] >= level) for name in (WRIST, SCENE)]
-        assert rates == pytest.approx([10.0 ** -level] * 2, abs=0.4 * 10.0 ** -level)
-    combined_calibration = combined_score(member_units(calibration, "min_p", {WRIST: 1.0, SCENE: 1.0}, calibration))
-    threshold = conformal_threshold(combined_calibration, 0.02).value
-    assert np.mean(combined_score(units) >= threshold) == pytest.approx(0.02, abs=0.008)
-
-
 def test_rank_ratio_ranks_the_nominal_bulk_and_keeps_every_decision_of_max_ratio_from_1_on():
     rng = np.random.default_rng(1)
     # A light-tailed member and a heavy-tailed one, each with its 1 % calibration quantile as its unit.
@@ -129,7 +112,7 @@ def test_rank_ratio_keeps_nan_and_refuses_a_unit_no_rank_reaches():
     assert rank_ratio_units([100.5], 101.0, calibration)[0] < 1.0
     with pytest.raises(ValueError, match="no rank reaches it"):
         rank_ratio_units([1.0], 0.5, calibration)
-    assert np.isnan(member_units({WRIST: np.array([np.nan])}, "min_p", {WRIST: 1.0}, {WRIST: calibration})[WRIST]).all()
+    assert np.isnan(member_units({WRIST: np.array([np.nan])}, "rank_ratio", {WRIST: 99.0}, {WRIST: calibration})[WRIST]).all()
 
 
 def test_a_rank_ratio_detector_round_trips_and_needs_its_calibration_scores(multi, synth_frames, tmp_path):
@@ -155,31 +138,22 @@ def test_a_rank_ratio_detector_round_trips_and_needs_its_calibration_scores(mult
                             calibration_scores=calibration)
 
 
-def test_a_min_p_detector_scores_by_rank_and_round_trips(multi, synth_frames, tmp_path):
-    _, nominal, occluded = synth_frames
+def test_calibration_scores_must_cover_every_member_and_be_finite_and_removed_combinations_fail_clearly(
+        multi, synth_frames, tmp_path):
+    _, nominal, _ = synth_frames
     calibration = {name: det.score(nominal) for name, det in multi.members.items()}
-    det = MultiCameraDetector(multi.members, multi.normalizers, threshold=1.0, combination="min_p",
-                              calibration_scores=calibration)
-    views = {WRIST: occluded, SCENE: nominal}
-    n = len(nominal)
-    # Every occluded wrist frame scores above all calibration frames: the smallest p-value, 1 / (n + 1).
-    np.testing.assert_allclose(det.score_views(views)[WRIST], np.log10(n + 1), rtol=1e-6)
-    np.testing.assert_allclose(det.score(views), np.log10(n + 1), rtol=1e-6)
-    # A calibration frame ranks at least with itself: p >= 2 / (n + 1), below the threshold of 1 / 10.
-    assert det.is_anomalous(views).all() and not det.is_anomalous({WRIST: nominal[:1], SCENE: nominal[:1]}).any()
-    det.save_pretrained(tmp_path / "det")
-    loaded = load_detector(tmp_path / "det")
-    assert loaded.combination == "min_p"
-    both = {WRIST: np.concatenate([nominal, occluded]), SCENE: np.concatenate([occluded, nominal])}
-    np.testing.assert_array_equal(loaded.score(both), det.score(both))
-    (tmp_path / "det" / "calibration_scores.safetensors").unlink()
-    with pytest.raises(FileNotFoundError, match="needs their calibration scores"):
-        load_detector(tmp_path / "det")
     with pytest.raises(ValueError, match="needs every member's calibration scores"):
-        MultiCameraDetector(multi.members, multi.normalizers, combination="min_p",
+        MultiCameraDetector(multi.members, multi.normalizers, combination="rank_ratio",
                             calibration_scores={WRIST: calibration[WRIST]})
     with pytest.raises(ValueError, match="empty or hold NaN"):
-        MultiCameraDetector(multi.members, multi.normalizers, combination="min_p",
+        MultiCameraDetector(multi.members, multi.normalizers, combination="rank_ratio",
                             calibration_scores={WRIST: calibration[WRIST], SCENE: np.array([np.nan])})
-    with pytest.raises(ValueError, match="unknown combination 'mean'"):
-        MultiCameraDetector(multi.members, multi.normalizers, combination="mean")
+    for removed in ("mean", "min_p"):
+        with pytest.raises(ValueError, match=f"unknown combination '{removed}'"):
+            MultiCameraDetector(multi.members, multi.normalizers, combination=removed)
+    # An artifact combined by the removed min_p rule says so when loaded, instead of scoring otherwise.
+    multi.save_pretrained(tmp_path / "det")
+    config = json.loads((tmp_path / "det" / "multi_camera.json").read_text())
+    (tmp_path / "det" / "multi_camera.json").write_text(json.dumps({**config, "combination": "min_p"}))
+    with pytest.raises(ValueError, match="combines its members by 'min_p', which this version does not have"):
+        load_detector(tmp_path / "det")

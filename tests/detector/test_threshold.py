@@ -1,12 +1,12 @@
-import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from sklearn.metrics import precision_recall_curve
 
+from safety_layer.detector.calibration import calibrate
 from safety_layer.detector.data import FrameSet
 from safety_layer.detector.metrics import debounced_alarms
+from safety_layer.detector.splits import SplitFrames
 from safety_layer.detector.threshold import (
     conformal_threshold,
     debounced_peaks,
@@ -14,7 +14,7 @@ from safety_layer.detector.threshold import (
     rollout_conformal_threshold,
     start_conformal_threshold,
 )
-from safety_layer.detector.train import ThresholdConfig, evaluate_scores
+from safety_layer.detector.train_config import ThresholdConfig
 
 
 def test_max_f1_picks_the_separating_score():
@@ -141,9 +141,8 @@ def test_reported_false_alarm_rates_apply_the_run_time_rule_to_float32_scores():
     scores = np.random.default_rng(5).random(n_episodes * length).astype(np.float32)
     calibration = FrameSet(np.zeros((scores.size, 1, 1, 3), np.uint8), np.repeat(np.arange(n_episodes), length),
                            np.tile(np.arange(length), n_episodes), None, None, [])
-    det = SimpleNamespace(threshold=math.nan, threshold_info={})
-    metrics = evaluate_scores(det, {"calibration": scores, "val_fit": None, "val_test": None},
-                              ThresholdConfig(method="conformal"), calibration, None, None)["metrics"]
+    metrics = calibrate({"calibration": scores, "val_fit": None, "val_test": None}, ThresholdConfig(method="conformal"),
+                        SplitFrames(calibration, calibration, None, None)).metrics
     conformal, start = metrics["candidates"]["conformal"], metrics["candidates"]["start"]
     assert metrics["calibration_frames"]["false_alarm_rate"] == conformal["stats"]["empirical_false_alarm_rate"]
     assert metrics["start_check"]["calibration_false_alarm_rate"] == start["stats"]["empirical_start_false_alarm_rate"]

@@ -123,3 +123,16 @@ def test_a_worker_that_died_or_hangs_fails_this_call_and_every_later_one(saved_d
     assert hung._process.poll() is not None  # stopped, not left behind
     with pytest.raises(DetectorProcessError, match="did not answer"):
         hung.score_views(views)
+
+
+def test_the_worker_imports_the_package_the_parent_did_from_any_working_directory(saved_detector, synth_frames,
+                                                                                  tmp_path, monkeypatch):
+    _, nominal, _ = synth_frames
+    # A working directory holding another `safety_layer` that cannot be imported: the worker must not pick
+    # it up, nor need the repository as its working directory.
+    (tmp_path / "safety_layer").mkdir()
+    (tmp_path / "safety_layer" / "__init__.py").write_text("raise ImportError('the wrong safety_layer')\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("PYTHONPATH", raising=False)
+    with DetectorProcess(saved_detector) as process:
+        assert np.isfinite(process.score_views({WRIST: nominal[:1], SCENE: nominal[:1]})[WRIST]).all()

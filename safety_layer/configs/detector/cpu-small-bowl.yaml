@@ -1,7 +1,7 @@
 # The recommended detector for the bowl scene: cpu-small's settings on both cameras, with a temporal
 # member on the scene camera conditioned on the arm's state and a sharpness member on the wrist camera.
 # Octo's build: held-out frame AUROC 0.961, max-F1 0.928, rollout TPR 0.969 at nominal-rollout TNR 0.978
-# (README, "Detector"). Add --rollouts.* for the policy's nominal rollouts and --val.* / --test.*.
+# (docs/decisions/0002-detector-members.md). Add --rollouts.* for the policy's nominal rollouts and --val.* / --test.*.
 <<: !include cpu-small.yaml
 camera_keys: [observation.images.wrist, observation.images.scene]
 # The change over 3 frames of the fixed camera, judged against nominal changes of the same arm motion:

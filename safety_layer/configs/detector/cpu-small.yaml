@@ -11,25 +11,15 @@ camera_rois:
 # The wrist camera's fast close-up descents are sampled sparsely in the bank, and octo's nominal ones
 # there scored 1.3-1.5x the threshold, raising false alarms that repeated until the budget ran out.
 # Scaling the wrist member's distance by the bank's spacing (MemoryBank) took octo's nominal success
-# with the layer from 89 % to 91 % and under the paper suite from 77 % to 79 % (docs/results-history.md,
-# "Previous version: the wrist member's sparse-bank false alarms"). Not for the scene camera: its
-# held-out AUROC fell from 0.81 to 0.59 in a probe.
+# with the layer from 89 % to 91 % and under the paper suite from 77 % to 79 %
+# (docs/decisions/0014-sparse-scaling-wrist.md). Not for the scene camera: its held-out AUROC fell from
+# 0.81 to 0.59 in a probe.
 sparse_scaling_cameras: [observation.images.wrist]
-# Release check (safety_layer/detector/release.py): the wrist member also keeps the frames on which the
-# nominal episodes first open the gripper (action[6] >= 0.5) and the 2 before each, with a level at a 5 %
-# per-episode false-alarm rate over the calibration episodes' releases (5 s of training). The safety
-# layer judges the frame about to let go against it with safety-eval --release_check=true (off by
-# default: on octo it won as many episodes as it lost, docs/results-history.md).
-release:
-  camera_key: observation.images.wrist
-  gripper_action_index: 6
-  open_threshold: 0.5
-  frames_before: 2
-  false_alarm_rate: 0.05
 # Several members (--camera_keys) are judged together in `rank_ratio` units: below a member's 1 % nominal
 # quantile its score is ranked among its calibration scores, from there on divided by that quantile. Every
 # decision at a threshold >= 1 (the conformal ones the layer uses) is `max_ratio`'s; ranking the nominal
-# bulk raised octo's recommended detector's held-out frame AUROC from 0.944 to 0.961 (README, "Detector").
+# bulk raised octo's recommended detector's held-out frame AUROC from 0.944 to 0.961
+# (docs/decisions/0004-rank-ratio-combination.md).
 # Needs a calibration split (threshold.calibration_fraction > 0).
 combination: rank_ratio
 device: auto
