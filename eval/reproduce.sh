@@ -90,6 +90,10 @@ build() {  # POLICY [env flags...]: checkpoint, nominal rollouts, success model 
         --progress=false --output_dir="$dir/detector"
 }
 
+# The reported tables were measured with the ladder resuming after it gave up; the shipped default holds
+# until reset (docs/decisions/0020-hold-until-reset.md).
+RESUME=--layer.recovery.resume_after_give_up=true
+
 table4() {  # RUN POLICY "policy and env flags" "layer flags": the four conditions per seed set, then the table
     local run=$1 policy=$2 dir="$OUT/$1" ckpt
     local -a policy_args layer_args
@@ -100,7 +104,8 @@ table4() {  # RUN POLICY "policy and env flags" "layer flags": the four conditio
         for cond in nominal paper_without paper_with nominal_with; do
             local -a args=(--safety=false)
             [[ $cond == *_with ]] && args=(--safety=true --detector.path="$OUT/$policy/detector"
-                --detector.threshold=conformal --success_model.path="$OUT/$policy/success_model" "${layer_args[@]}")
+                --detector.threshold=conformal --success_model.path="$OUT/$policy/success_model"
+                "$RESUME" "${layer_args[@]}")
             [[ $cond == paper_* ]] && args+=(--anomalies=paper)
             local out="$dir/seed_$seed/$cond"
             step "$out/eval_info.json" "$out.log" uv run safety-eval --policy.path="$ckpt" --env.type=bowl \

@@ -108,6 +108,8 @@ def test_every_command_of_the_dry_run_parses(octo_checkpoint, tmp_path, monkeypa
         runs.setdefault(run, set()).add((seed, condition))
         assert cfg.eval.n_episodes == 50 and cfg.seed == int(seed.removeprefix("seed_"))
         assert cfg.safety == condition.endswith("_with") and (cfg.anomalies == "paper") == condition.startswith("paper")
+        # The reported tables were measured with the ladder resuming after giving up.
+        assert layer.recovery.resume_after_give_up or not cfg.safety
         if run == "octo":  # octo's preset, and the layer hands back from the start pose
             assert layer.detection_stride == 2 and layer.recovery.hand_back_from_start == cfg.safety
         else:
