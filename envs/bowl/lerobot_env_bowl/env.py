@@ -14,6 +14,7 @@ import numpy as np
 
 from lerobot_env_bowl import scene
 from lerobot_env_bowl.anomalies import AnomalySchedule, SceneContext
+from lerobot_env_bowl.configuration_bowl import GYM_TASK
 from lerobot_env_bowl.constants import (
     ACTION_DIM,
     BOWL_COLOURS,
@@ -138,6 +139,10 @@ class BowlEnv(gym.Env):
         self._video_renderer: mujoco.Renderer | None = None
         self._settled_state: np.ndarray | None = None
         self._settled_grasp: np.ndarray | None = None  # the grasp weld's eq_data in that state
+        # What lerobot-eval reads from every sub-env, by `env.call`/`get_attr`: `task` names the task and
+        # `task_description` is the episode's instruction (LeRobot's LIBERO and Meta-World envs do the
+        # same). A missing one kills an AsyncVectorEnv worker, so `--eval.batch_size>1` needs both.
+        self.task = GYM_TASK
         self.task_description = ""
         self.target_colour = BOWL_COLOURS[0]
 
