@@ -15,6 +15,8 @@ import importlib
 import inspect
 import math
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
@@ -105,11 +107,53 @@ class SceneContext:
         return np.array([*(near[:2] if near is not None else [0.5, 0.0]), scene.TABLE_TOP_Z])
 
 
-def _interval(value, what: str) -> tuple[float, float]:
-    lo, hi = (value, value) if isinstance(value, int | float) else tuple(value)
-    if not (0 <= lo <= hi):
-        raise ValueError(f"{what} must be a number or [low, high] with 0 <= low <= high, got {value!r}")
+class AnomalySpecError(ValueError):
+    """An anomaly suite or injector spec that cannot be used; the message names where, the field and
+    what it accepts."""
+
+
+@contextmanager
+def _context(where: str) -> Iterator[None]:
+    """Prefixes an `AnomalySpecError` raised inside with where it happened (a file, an entry)."""
+    try:
+        yield
+    except AnomalySpecError as e:
+        raise AnomalySpecError(f"{where}: {e}") from None
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _interval(value, what: str, lower: float = 0.0, upper: float = math.inf) -> tuple[float, float]:
+    """A fixed value or a [low, high] range to draw from, inside [lower, upper]. Unbounded ranges take
+    infinity (YAML `.inf`): `duration: .inf` is an anomaly that is never removed."""
+    bounds = f"{lower:g} <= low <= high" + (f" <= {upper:g}" if math.isfinite(upper) else " (.inf allowed)")
+
+    def real(v) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and not math.isnan(v)
+
+    if real(value):
+        lo, hi = value, value
+    elif isinstance(value, list | tuple) and len(value) == 2 and all(real(v) for v in value):
+        lo, hi = value
+    else:
+        lo = hi = None
+    if lo is None or not lower <= lo <= hi <= upper:
+        raise AnomalySpecError(f"{what} must be a number or [low, high] with {bounds}, got {value!r}")
     return float(lo), float(hi)
+
+
+def _probability(value, what: str) -> float:
+    if not (_is_number(value) and 0.0 <= value <= 1.0):
+        raise AnomalySpecError(f"{what} is a probability, a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+def _non_negative(value, what: str, unit: str) -> float:
+    if not (_is_number(value) and value >= 0):
+        raise AnomalySpecError(f"{what} must be a number of {unit} >= 0, got {value!r}")
+    return float(value)
 
 
 class AnomalyInjector:
@@ -130,13 +174,11 @@ class AnomalyInjector:
 
     def __init__(self, onset=(0.5, 3.0), at_start: float = 0.3, duration=(5.0, 8.0),
                  approach_radius: float | None = None):
-        self.onset_range = _interval(onset, "onset")
-        self.duration_range = _interval(duration, "duration")
-        if not 0.0 <= at_start <= 1.0:
-            raise ValueError(f"at_start is a probability in [0, 1], got {at_start}")
-        if approach_radius is not None and not approach_radius > 0:
-            raise ValueError(f"approach_radius is a distance in metres > 0 (or null for off), got {approach_radius}")
-        self.at_start = at_start
+        self.onset_range = _interval(onset, "onset (seconds)")
+        self.duration_range = _interval(duration, "duration (seconds)")
+        self.at_start = _probability(at_start, "at_start")
+        if approach_radius is not None and not (_is_number(approach_radius) and approach_radius > 0):
+            raise AnomalySpecError(f"approach_radius is a distance in metres > 0 (or null for off), got {approach_radius!r}")
         self.approach_radius = approach_radius
         self.onset_s, self.duration_s = 0.0, 0.0
 
@@ -172,7 +214,7 @@ class CameraCovered(AnomalyInjector):
 
     def __init__(self, coverage=(0.75, 1.0), **timing):
         super().__init__(**timing)
-        self.coverage_range = _interval(coverage, "coverage")
+        self.coverage_range = _interval(coverage, "coverage (fraction of the image)", upper=1.0)
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)
@@ -201,7 +243,7 @@ class MotionBlur(AnomalyInjector):
 
     def __init__(self, length_px=(9, 17), **timing):
         super().__init__(**timing)
-        self.length_range = _interval(length_px, "length_px")
+        self.length_range = _interval(length_px, "length_px (pixels)")
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)
@@ -238,7 +280,7 @@ class BowlRemoved(AnomalyInjector):
 
     def __init__(self, return_elsewhere: float = 0.5, **timing):
         super().__init__(**timing)
-        self.return_elsewhere = return_elsewhere
+        self.return_elsewhere = _probability(return_elsewhere, "return_elsewhere")
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)
@@ -273,8 +315,8 @@ class BowlShaken(AnomalyInjector):
 
     def __init__(self, amplitude=(0.02, 0.04), frequency_hz=(0.8, 1.6), **timing):
         super().__init__(**timing)
-        self.amplitude_range = _interval(amplitude, "amplitude")
-        self.frequency_range = _interval(frequency_hz, "frequency_hz")
+        self.amplitude_range = _interval(amplitude, "amplitude (metres)")
+        self.frequency_range = _interval(frequency_hz, "frequency_hz (Hz)")
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)
@@ -304,7 +346,7 @@ class BowlMoved(AnomalyInjector):
     def __init__(self, distance=(0.10, 0.18), **timing):
         timing.setdefault("duration", (1.0, 2.0))
         super().__init__(**timing)
-        self.distance_range = _interval(distance, "distance")
+        self.distance_range = _interval(distance, "distance (metres)")
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)
@@ -330,8 +372,8 @@ class HandObstruction(AnomalyInjector):
 
     def __init__(self, distance_m=(0.08, 0.12), slide_s: float = 0.6, **timing):
         super().__init__(**timing)
-        self.distance_range = _interval(distance_m, "distance_m")
-        self.slide_s = slide_s
+        self.distance_range = _interval(distance_m, "distance_m (metres)")
+        self.slide_s = _non_negative(slide_s, "slide_s", "seconds")
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)
@@ -369,8 +411,8 @@ class LightingChange(AnomalyInjector):
 
     def __init__(self, brightness=(0.1, 0.35), bright_probability: float = 0.3, **timing):
         super().__init__(**timing)
-        self.brightness_range = _interval(brightness, "brightness")
-        self.bright_probability = bright_probability
+        self.brightness_range = _interval(brightness, "brightness (a factor on the lights)")
+        self.bright_probability = _probability(bright_probability, "bright_probability")
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)
@@ -409,17 +451,27 @@ class Distractor(AnomalyInjector):
 # ------------------------------------------------------------------------------------------ schedules
 def make_injector(name: str, **params) -> AnomalyInjector:
     """Builds a registered injector; unknown names or parameters raise with what exists."""
+    if not isinstance(name, str):
+        raise AnomalySpecError(f"an injector is named by a string, got {name!r}; registered injectors: "
+                               f"{sorted(_REGISTRY)}")
     if ":" in name:
         module, name = name.split(":", 1)
-        importlib.import_module(module)
+        _import(module)
     if name not in _REGISTRY:
-        raise ValueError(f"unknown anomaly injector {name!r}; registered injectors: {sorted(_REGISTRY)}")
+        raise AnomalySpecError(f"unknown anomaly injector {name!r}; registered injectors: {sorted(_REGISTRY)}")
     cls = _REGISTRY[name]
     accepted = _accepted_params(cls)
     unknown = sorted(set(params) - set(accepted))
     if unknown:
-        raise ValueError(f"anomaly injector {name!r} has no parameter(s) {unknown}; it accepts {accepted}")
+        raise AnomalySpecError(f"anomaly injector {name!r} has no parameter(s) {unknown}; it accepts {accepted}")
     return cls(**params)
+
+
+def _import(module: str) -> None:
+    try:
+        importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        raise AnomalySpecError(f"cannot import {module!r}, the module that should register its injectors: {e}") from None
 
 
 def _accepted_params(cls) -> list[str]:
@@ -445,22 +497,82 @@ def available_suites() -> dict[str, Path]:
     return found
 
 
-def load_suite(name_or_path: str) -> dict:
+# The keys a suite YAML may have, and what each holds.
+SUITE_FIELDS = {
+    "description": "a line of text",
+    "nominal_fraction": "the probability that an episode has no anomaly, a number in [0, 1]",
+    "timing": "a mapping of timing parameters for every injector that does not set its own: "
+              "{onset, at_start, duration, approach_radius}",
+    "injectors": "a non-empty mapping {injector_name: {parameter: value}} (weight: a number > 0 for how "
+                 "often it is drawn)",
+    "imports": "a list of module names that register more injectors",
+}
+TIMING_FIELDS = ("onset", "at_start", "duration", "approach_radius")
+
+
+def suite_path(name_or_path: str) -> Path:
+    """A suite name (looked up in `suite_dirs()`) or a YAML path, as a path to an existing file."""
     path = Path(name_or_path)
-    if not path.suffix:
-        suites = available_suites()
-        if name_or_path not in suites:
-            raise ValueError(f"unknown anomaly suite {name_or_path!r}; suites: {sorted(suites)} "
-                             f"(looked in {[str(d) for d in suite_dirs()]}); injectors: {sorted(_REGISTRY)}")
-        path = suites[name_or_path]
-    if not path.is_file():
-        raise FileNotFoundError(f"anomaly suite file {path} does not exist")
-    suite = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(suite.get("injectors"), dict) or not suite["injectors"]:
-        raise ValueError(f"suite {path} needs a non-empty mapping 'injectors: {{name: {{params}}}}'")
-    for module in suite.get("imports", []):
-        importlib.import_module(module)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise FileNotFoundError(f"anomaly suite file {path} does not exist; shipped suites: "
+                                    f"{sorted(available_suites())}")
+        return path
+    suites = available_suites()
+    if name_or_path not in suites:
+        raise AnomalySpecError(f"unknown anomaly suite {name_or_path!r}; suites: {sorted(suites)} "
+                               f"(looked in {[str(d) for d in suite_dirs()]}); injectors: {sorted(_REGISTRY)}")
+    return suites[name_or_path]
+
+
+def load_suite(name_or_path: str) -> dict:
+    """Reads and checks a suite YAML (its `imports` are imported); errors name the file."""
+    path = suite_path(name_or_path)
+    try:
+        suite = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        mark = e.problem_mark if isinstance(e, yaml.MarkedYAMLError) else None
+        where = f"{path}, line {mark.line + 1}, column {mark.column + 1}" if mark is not None else str(path)
+        problem = e.problem if isinstance(e, yaml.MarkedYAMLError) and e.problem else str(e)
+        raise AnomalySpecError(f"anomaly suite {where}: invalid YAML: {problem}") from None
+    check_suite(suite, f"anomaly suite {path}")
+    with _context(f"anomaly suite {path}, imports"):
+        for module in suite.get("imports") or []:
+            _import(module)
     return suite
+
+
+def check_suite(suite, where: str) -> None:
+    """The suite's structure: known keys with the right types (injector parameters are checked when the
+    injectors are built)."""
+    if not isinstance(suite, dict):
+        raise AnomalySpecError(f"{where} must be a mapping with the keys {sorted(SUITE_FIELDS)}, got {suite!r}")
+    unknown = sorted(set(suite) - set(SUITE_FIELDS))
+    if unknown:
+        raise AnomalySpecError(f"{where} has unknown key(s) {unknown}; a suite accepts: "
+                               + "; ".join(f"{k}: {v}" for k, v in SUITE_FIELDS.items()))
+    injectors = suite.get("injectors")
+    if not isinstance(injectors, dict) or not injectors:
+        raise AnomalySpecError(f"{where}: 'injectors' must be {SUITE_FIELDS['injectors']}, got {injectors!r}")
+    for name, params in injectors.items():
+        if params is not None and not isinstance(params, dict):
+            raise AnomalySpecError(f"{where}, injector {name!r}: its parameters must be a mapping such as "
+                                   f"{{at_start: 0.3}} (or {{}}), got {params!r}")
+    timing = suite.get("timing")
+    if timing is not None:
+        if not isinstance(timing, dict):
+            raise AnomalySpecError(f"{where}: 'timing' is a mapping such as {{approach_radius: 0.1}}, got {timing!r}")
+        if set(timing) - set(TIMING_FIELDS):
+            raise AnomalySpecError(f"{where}: 'timing' has unknown key(s) {sorted(set(timing) - set(TIMING_FIELDS))}; "
+                                   f"it accepts {list(TIMING_FIELDS)}")
+    if "nominal_fraction" in suite:
+        _probability(suite["nominal_fraction"], f"{where}: nominal_fraction")
+    imports = suite.get("imports")
+    if imports is not None and not (isinstance(imports, list) and all(isinstance(m, str) for m in imports)):
+        raise AnomalySpecError(f"{where}: 'imports' must be {SUITE_FIELDS['imports']}, got {imports!r}")
+    if "description" in suite and not isinstance(suite["description"], str):
+        raise AnomalySpecError(f"{where}: 'description' must be {SUITE_FIELDS['description']}, "
+                               f"got {suite['description']!r}")
 
 
 class AnomalySchedule:
@@ -484,32 +596,50 @@ class AnomalySchedule:
         """`spec`: None/"none"; a suite name or YAML path; "a,b" injector names (optionally
         `module:name`); a list of names or {"type": name, **params}; or a suite dict, whose optional
         `timing` mapping (onset, at_start, duration, approach_radius) applies to every injector that
-        does not set its own."""
+        does not set its own. A spec that cannot be used raises `AnomalySpecError` naming where and why."""
         if spec is None or spec == "" or spec == "none":
             return cls([])
         if isinstance(spec, str):
             names = [s.strip() for s in spec.split(",") if s.strip()]
-            if len(names) == 1 and (names[0].endswith(".yaml") or names[0] in available_suites()):
-                return cls.from_spec(load_suite(names[0]))
+            if len(names) == 1 and (Path(names[0]).suffix in (".yaml", ".yml") or names[0] in available_suites()):
+                return cls.from_suite(load_suite(names[0]), f"anomaly suite {suite_path(names[0])}")
             known = [n for n in names if n.split(":")[-1] in _REGISTRY or ":" in n]
             if len(known) != len(names):
                 unknown = sorted(set(names) - set(known))
-                raise ValueError(f"unknown anomalies {unknown}: not a suite {sorted(available_suites())} "
-                                 f"nor an injector {sorted(_REGISTRY)}")
+                raise AnomalySpecError(f"unknown anomalies {unknown}: not a suite {sorted(available_suites())} "
+                                       f"nor an injector {sorted(_REGISTRY)}")
             return cls([make_injector(n) for n in names])
         if isinstance(spec, dict):
-            timing = spec.get("timing") or {}
-            if not isinstance(timing, dict):
-                raise ValueError(f"a suite's 'timing' is a mapping such as {{approach_radius: 0.1}}, got {timing!r}")
-            items = [{"type": name, **timing, **(params or {})} for name, params in spec["injectors"].items()]
-            weights = [item.pop("weight", 1.0) for item in items]
-            return cls([make_injector(item.pop("type"), **item) for item in items], weights,
-                       float(spec.get("nominal_fraction", 0.0)))
+            check_suite(spec, "anomaly suite")
+            return cls.from_suite(spec, "anomaly suite")
+        if not isinstance(spec, list | tuple):
+            raise AnomalySpecError(f"anomalies must be a suite name, a YAML path, comma-separated injector "
+                                   f"names, a list or a suite mapping, got {spec!r}")
         injectors = []
-        for item in spec:
-            item = {"type": item} if isinstance(item, str) else dict(item)
-            injectors.append(make_injector(item.pop("type"), **item))
+        for i, item in enumerate(spec):
+            item = {"type": item} if isinstance(item, str) else item
+            if not isinstance(item, dict) or "type" not in item:
+                raise AnomalySpecError(f"anomalies entry {i} must be an injector name or a mapping "
+                                       f"{{type: name, **params}}, got {item!r}")
+            params = dict(item)
+            with _context(f"anomalies entry {i} ({params['type']!r})"):
+                injectors.append(make_injector(params.pop("type"), **params))
         return cls(injectors)
+
+    @classmethod
+    def from_suite(cls, suite: dict, where: str) -> AnomalySchedule:
+        """A checked suite mapping (`check_suite`); errors in its injectors name `where` and the entry."""
+        timing = suite.get("timing") or {}
+        injectors, weights = [], []
+        for name, params in suite["injectors"].items():
+            params = {**timing, **(params or {})}
+            with _context(f"{where}, injector {name!r}"):
+                weight = params.pop("weight", 1.0)
+                if not (_is_number(weight) and weight > 0):
+                    raise AnomalySpecError(f"weight is how often it is drawn, a number > 0, got {weight!r}")
+                injectors.append(make_injector(name, **params))
+                weights.append(weight)
+        return cls(injectors, weights, float(suite.get("nominal_fraction", 0.0)))
 
     def end_episode(self, ctx: SceneContext) -> None:
         """Ends an injector still active when its episode stopped, on that episode's scene. Call it before

@@ -17,6 +17,7 @@ MAX_ROTATION_PER_STEP = 0.15     # radians; |droll|, |dpitch|, |dyaw| are clippe
 GRIPPER_OPEN_THRESHOLD = 0.5     # gripper >= 0.5 means open / release, below means close / hold
 
 CAMERAS = ("wrist", "scene")
+MAX_IMAGE_SIZE = 480  # pixels: the height of the scene's offscreen framebuffer, which every camera renders into
 BOWL_COLOURS = ("red", "green", "blue")
 
 # Frame labels outside the policy namespaces; the anomaly labels beside it are in safety_layer.labels.

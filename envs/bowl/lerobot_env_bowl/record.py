@@ -13,12 +13,14 @@ A failed write or Ctrl-C discards only the unfinished episode: the dataset stays
 
 import json
 import logging
+import math
 import shutil
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from draccus.utils import ParsingError
 from lerobot.configs import parser
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.video import RGBEncoderConfig
@@ -26,6 +28,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.import_utils import register_third_party_plugins
 from tqdm import tqdm
 
+from lerobot_env_bowl.anomalies import AnomalySchedule
 from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.constants import ACTION_NAMES, CAMERAS, STATE_NAMES, SUCCESS_KEY
 from lerobot_env_bowl.env import BowlEnv
@@ -59,8 +62,10 @@ class RecordConfig:
     device: str = "cpu"
 
     def __post_init__(self):
+        self.check()
         policy_path = parser.get_path_arg("policy")
         if policy_path:
+            check_local_checkpoint(policy_path)
             self.policy = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=parser.get_cli_overrides("policy"))
             self.policy.pretrained_path = Path(policy_path)
         if self.anomalies is not None:
@@ -70,6 +75,33 @@ class RecordConfig:
     @classmethod
     def __get_path_fields__(cls) -> list[str]:
         return ["policy"]
+
+    def check(self) -> None:
+        """Counts, ranges and the anomaly spec, before anything is built or recorded."""
+        if isinstance(self.n_episodes, bool) or not isinstance(self.n_episodes, int) or self.n_episodes < 1:
+            raise ValueError(f"--n_episodes={self.n_episodes!r}: record at least 1 episode")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"--seed={self.seed!r}: the first episode's seed is a whole number >= 0")
+        if not (isinstance(self.expert_noise, int | float) and math.isfinite(self.expert_noise)
+                and self.expert_noise >= 0):
+            raise ValueError(f"--expert_noise={self.expert_noise!r}: a scale on the expert's noise, a number >= 0 "
+                             "(0 for a noiseless expert)")
+        if not self.repo_id or not isinstance(self.repo_id, str):
+            raise ValueError(f"--repo_id={self.repo_id!r}: a dataset name such as local/bowl")
+        self.env.check()
+        try:
+            AnomalySchedule.from_spec(self.anomalies if self.anomalies is not None else self.env.anomalies)
+        except (ValueError, FileNotFoundError) as e:
+            raise ValueError(f"--anomalies: {e}") from None
+
+
+def check_local_checkpoint(policy_path: str | Path) -> None:
+    """A policy is read from a local directory only: a path that is not one must not become a Hub download."""
+    path = Path(policy_path)
+    if not (path / "config.json").is_file():
+        what = "does not exist" if not path.exists() else "has no config.json"
+        raise ValueError(f"--policy.path={policy_path}: {path.resolve()} {what}; give the directory of a "
+                         "saved policy (.../pretrained_model); policies are not downloaded")
 
 
 def dataset_features(image_size: int) -> dict:
@@ -134,12 +166,22 @@ class PolicyActor:
         return action[0].cpu().numpy()
 
 
+def check_root(cfg: RecordConfig) -> None:
+    """A new root, or with --resume=true a local dataset to append to: LeRobot would otherwise look a
+    root without a dataset in it up on the Hub (and offline, fail with a long traceback)."""
+    if not cfg.root.exists():
+        return
+    if not cfg.resume:
+        raise FileExistsError(f"{cfg.root} already exists; pass --resume=true to append episodes to it, "
+                              "or choose a new --root")
+    if not (cfg.root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"--root={cfg.root} exists but holds no LeRobotDataset (no meta/info.json) to "
+                                "resume; choose a new --root, or the root of a dataset bowl-record wrote")
+
+
 def _open_dataset(cfg: RecordConfig) -> tuple[LeRobotDataset, list[str], int]:
     types_path = cfg.root / ANOMALY_TYPES_FILE
-    if cfg.root.exists():
-        if not cfg.resume:
-            raise FileExistsError(f"{cfg.root} already exists; pass --resume=true to append episodes to it, "
-                                  "or choose a new --root")
+    if cfg.root.exists():  # a dataset to resume (`check_root`)
         ds = LeRobotDataset.resume(cfg.repo_id, root=cfg.root, rgb_encoder=cfg.video)
         expected = dataset_features(cfg.env.image_size)
         missing = [k for k in expected if k not in ds.meta.features]
@@ -215,6 +257,8 @@ def record(cfg: RecordConfig, actor=None, source: str | None = None) -> Path:
     each episode's seed; `source` names it in the progress bar and summary."""
     import gymnasium as gym
 
+    cfg.check()
+    check_root(cfg)
     env = gym.make(cfg.env.gym_id, disable_env_checker=True, **cfg.env.gym_kwargs)
     if actor is None:
         actor = PolicyActor(cfg) if cfg.policy is not None else ExpertActor(env, cfg.expert_noise)
@@ -256,7 +300,18 @@ def record(cfg: RecordConfig, actor=None, source: str | None = None) -> Path:
 
 @parser.wrap()
 def record_main(cfg: RecordConfig) -> Path:
+    try:
+        check_root(cfg)
+    except OSError as e:
+        raise SystemExit(f"bowl-record: error: {e}") from None
     return record(cfg)
+
+
+def _input_error(error: ParsingError) -> BaseException:
+    """What a config's `__post_init__` raised, under draccus' "Couldn't instantiate" wrappers."""
+    while isinstance(error, ParsingError) and error.__cause__ is not None:
+        error = error.__cause__
+    return error
 
 
 def main() -> None:
@@ -265,7 +320,10 @@ def main() -> None:
 
     av.logging.set_level(av.logging.ERROR)  # PyAV's per-file muxer notes would drown the progress bar
     register_third_party_plugins()
-    record_main()
+    try:
+        record_main()
+    except ParsingError as e:  # a bad flag value: one line naming it, not draccus' traceback
+        raise SystemExit(f"bowl-record: error: {_input_error(e)}") from None
 
 
 if __name__ == "__main__":

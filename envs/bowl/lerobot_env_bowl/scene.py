@@ -18,6 +18,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from lerobot_env_bowl.constants import MAX_IMAGE_SIZE
+
 # Located without importing gymnasium_robotics, whose import registers (and warns about) its own envs.
 FRANKA_DIR = (
     Path(importlib.util.find_spec("gymnasium_robotics").origin).parent / "envs/assets/kitchen_franka/franka_assets"
@@ -126,7 +128,7 @@ def scene_xml() -> str:
     <!-- No shadows or MSAA, coarse tessellation of spheres/cylinders: 3x faster on llvmpipe, and at
          128 px fewer than 1 % of pixels change. -->
     <quality shadowsize="0" offsamples="0" numslices="12" numstacks="8" numquads="1"/>
-    <global offwidth="640" offheight="480"/>
+    <global offwidth="640" offheight="{MAX_IMAGE_SIZE}"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.45 0.45 0.45" specular="0.05 0.05 0.05"/>
   </visual>
   {_panda_assets()}
