@@ -2,8 +2,11 @@
 
 from dataclasses import dataclass, field
 
+from safety_layer.envelope import ActionEnvelope, EnvelopeConfig
 from safety_layer.gripper import GripperFilterConfig
-from safety_layer.recovery.ladder import RecoveryConfig, RobotLayoutConfig
+from safety_layer.layout import RobotLayoutConfig
+from safety_layer.recovery.ladder import RecoveryConfig
+from safety_layer.stale_frames import StaleInputConfig
 
 
 @dataclass
@@ -11,14 +14,23 @@ class SafetyLayerConfig:
     layout: RobotLayoutConfig
     gripper: GripperFilterConfig = field(default_factory=GripperFilterConfig)
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    # Bounds every executed action (docs/decisions/0019-fail-safe-envelope.md).
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+    # Stalled cameras and non-advancing timestamps hold the arm (docs/decisions/0019-fail-safe-envelope.md).
+    stale_input: StaleInputConfig = field(default_factory=StaleInputConfig)
     # False: no detector and no ladder (the "without the layer" condition); the gripper filter and the
     # NaN-action fail-safe stay, as they are part of executing the policy in the paper.
     detection: bool = True
     state_key: str = "observation.state"
     # (H, W, 3) the detector was trained on; frames of another shape are not judged. None: any shape.
     frame_shape: list[int] | None = None
-    # A score that arrives later than this cannot gate the current action: hold still instead.
-    detector_latency_budget_s: float = 0.5
+    # Watchdog budgets, in control periods (1 / layout.fps): a detector score or a policy action that has
+    # not arrived by then cannot gate or be the current action, so the step holds still while the call
+    # goes on on its worker thread (docs/decisions/0019-fail-safe-envelope.md). The policy's first call
+    # after the layer is built waits without a bound (models load lazily: tokenizers, CUDA kernels).
+    # policy_budget_periods None: the policy runs unbounded on the control thread.
+    detector_budget_periods: float = 5.0
+    policy_budget_periods: float | None = 5.0
     # h_max: control steps per episode, recovery steps included (Alg. 2); None leaves it to the env.
     max_episode_steps: int | None = None
     # Score the frame while the policy computes its action for the same frame, on another thread (torch
@@ -54,5 +66,10 @@ class SafetyLayerConfig:
     def __post_init__(self):
         if not self.release_pause_s >= 0.0:
             raise ValueError(f"release_pause_s must be >= 0 (0 lets go at once), got {self.release_pause_s}")
+        ActionEnvelope(self.envelope, self.layout)  # raises, naming the envelope field, if it does not fit
+        for name in ("detector_budget_periods", "policy_budget_periods"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be > 0 control periods, got {value}")
         if self.detection_stride < 1:
             raise ValueError(f"detection_stride must be >= 1 (1 scores every frame), got {self.detection_stride}")

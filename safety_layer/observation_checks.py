@@ -1,4 +1,4 @@
-"""Checks of one observation before the layer judges it: the batch, the end-effector position, and every
+"""Checks of one observation before the layer judges it: the state (one env's, finite where read), and every
 view the detector needs, converted to what it scores. Each returns the first problem found, in words, so
 the layer can hold still and say why (it fails safe, never open)."""
 
@@ -8,28 +8,41 @@ import torch
 from safety_layer.detector.scorer import AnomalyScorer
 
 
-def check_batch(observation: dict, state_key: str) -> None:
-    """Raises unless the observation holds one env's step: the layer judges one env at a time."""
-    state = observation.get(state_key)
-    batch = 1 if state is None or state.ndim < 2 else state.shape[0]
-    if batch != 1:
-        raise ValueError(f"the safety layer runs one env at a time; got batch size {batch}. "
-                         "Use --eval.batch_size=1 (safety-eval runs episodes sequentially).")
-
-
-def read_ee_pos(observation: dict, state_key: str, indices: list[int]) -> tuple[np.ndarray | None, str | None]:
-    """The end-effector position at `indices` of the state, as float64."""
-    check_batch(observation, state_key)
+def read_state(observation: dict, state_key: str, needed: list[int],
+               state_dim: int | None = None) -> tuple[np.ndarray | None, str | None]:
+    """One env's state vector as float64, with the values at `needed` finite; the layer judges one env
+    at a time, so a batch of several is a problem too."""
     state = observation.get(state_key)
     if state is None:
         return None, f"missing {state_key}"
-    state = torch.as_tensor(state).detach().cpu().reshape(-1).double().numpy()
-    if max(indices) >= len(state):
-        return None, f"{state_key} has {len(state)} values, EE indices are {indices}"
-    ee_pos = state[indices]
-    if not np.all(np.isfinite(ee_pos)):
-        return None, "non-finite EE position"
-    return ee_pos, None
+    state, problem = _real_array(state, state_key)
+    if problem is not None:
+        return None, problem
+    if state.ndim >= 2 and state.shape[0] != 1:
+        return None, (f"{state_key} holds a batch of {state.shape[0]}: the safety layer runs one env at a time "
+                      "(batch size 1; safety-eval runs episodes sequentially)")
+    if state.ndim > 2:
+        return None, f"{state_key} has shape {state.shape}, expected (S,) or (1, S)"
+    state = state.reshape(-1)
+    if state_dim is not None and len(state) != state_dim:
+        return None, f"{state_key} has {len(state)} values, layout.state_dim is {state_dim}"
+    if max(needed) >= len(state):
+        return None, f"{state_key} has {len(state)} values, the layout reads indices {sorted(set(needed))}"
+    if not np.all(np.isfinite(state[needed])):
+        return None, f"non-finite {state_key} at the layout's indices"
+    return state, None
+
+
+def _real_array(value, key: str) -> tuple[np.ndarray | None, str | None]:
+    """`value` as a float64 array, unless it is not real numbers (text, complex, ragged, an object)."""
+    try:
+        value = value.detach().cpu() if isinstance(value, torch.Tensor) else value
+        array = np.asarray(value)
+        if array.dtype.kind not in "biuf":
+            return None, f"{key} is not numeric (dtype {array.dtype})"
+        return array.astype(np.float64), None
+    except (TypeError, ValueError, RuntimeError) as error:
+        return None, f"{key} is not numeric ({type(error).__name__}: {error})"
 
 
 def detector_views(observation: dict, detector: AnomalyScorer, frame_shape: list[int] | None,
@@ -40,7 +53,10 @@ def detector_views(observation: dict, detector: AnomalyScorer, frame_shape: list
     views = {}
     for key in detector.camera_keys:
         keep = kept is None or key in kept
-        frame, problem = camera_frame(observation, key, frame_shape, convert=keep)
+        try:
+            frame, problem = camera_frame(observation, key, frame_shape, convert=keep)
+        except (TypeError, ValueError, RuntimeError) as error:  # a frame numpy cannot read (empty, odd dtype)
+            frame, problem = None, f"camera {key} cannot be read ({type(error).__name__}: {error})"
         if problem is not None:
             return views, problem
         if keep:
@@ -48,9 +64,10 @@ def detector_views(observation: dict, detector: AnomalyScorer, frame_shape: list
     for key in detector.state_keys:
         if key not in observation:
             return views, f"missing {key}, which the detector judges the frames with"
-        value = observation[key]
-        value = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
-        value = value.astype(np.float64).reshape(1, -1)
+        value, problem = _real_array(observation[key], key)
+        if problem is not None:
+            return views, problem
+        value = value.reshape(1, -1)
         if not np.isfinite(value).all():
             return views, f"{key} holds NaN or inf"
         if kept is None or key in kept:

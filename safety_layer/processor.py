@@ -81,7 +81,8 @@ class SafetyActionProcessorStep(ActionProcessorStep):
         self.monitor = monitor
 
     def action(self, action: torch.Tensor) -> torch.Tensor:
-        return self.monitor.decide(action).to(action.dtype)
+        decided = self.monitor.decide(action)  # never raises on a bad action: it holds still
+        return decided.to(action.dtype) if isinstance(action, torch.Tensor) and action.is_floating_point() else decided
 
     def transform_features(self, features):
         return features

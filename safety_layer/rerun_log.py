@@ -2,7 +2,7 @@
 
 Timelines `step` (control steps) and `sim_time` (step / fps). The blueprint puts the cameras on the
 left and, on the right, the score against its threshold, the alarm with the recovery stage and the
-ground-truth label, the policy's vs the executed action, the gripper before and after the filter,
+ground-truth label and the envelope's clamps, the policy's vs the executed action, the gripper before and after the filter,
 and the text event of every decision, so a person sees at a glance where and why it reacted.
 Written headless with `RecordingStream.save`: no viewer is spawned.
 """
@@ -33,8 +33,9 @@ def make_blueprint(camera_keys: list[str]) -> rrb.Blueprint:
             rrb.Vertical(
                 rrb.TimeSeriesView(name="anomaly score vs threshold",
                                    contents=["safety/score", "safety/threshold", "safety/camera_score/**"]),
-                rrb.TimeSeriesView(name="alarm, recovery stage, ground truth",
-                                   contents=["safety/anomaly", "safety/recovery_stage", "env/anomaly"]),
+                rrb.TimeSeriesView(name="alarm, recovery stage, ground truth, envelope clamps",
+                                   contents=["safety/anomaly", "safety/recovery_stage", "env/anomaly",
+                                             "safety/envelope_clamped"]),
                 rrb.TimeSeriesView(name="action: policy vs executed", contents=["action/**"]),
                 rrb.TimeSeriesView(name="gripper: raw vs filtered", contents=["gripper/**"]),
             ),
@@ -61,6 +62,7 @@ class EpisodeRecorder:
             "safety/anomaly": rr.SeriesLines(names="alarm"),
             "safety/recovery_stage": rr.SeriesLines(names="stage (0 none, 1 ER1, 2 ER2, 3 ER3, 4 give up)"),
             "env/anomaly": rr.SeriesLines(names="ground-truth anomaly"),
+            "safety/envelope_clamped": rr.SeriesLines(names="action components the envelope clamped"),
             "action/policy": rr.SeriesLines(names=[f"policy {n}" for n in action_names]),
             "action/executed": rr.SeriesLines(names=[f"executed {n}" for n in action_names]),
             "gripper/raw": rr.SeriesLines(names="raw"),
@@ -85,6 +87,7 @@ class EpisodeRecorder:
             rec.log("safety/threshold", rr.Scalars(record.threshold))
         rec.log("safety/anomaly", rr.Scalars(float(record.anomaly)))
         rec.log("safety/recovery_stage", rr.Scalars(float(record.stage)))
+        rec.log("safety/envelope_clamped", rr.Scalars(float(len(record.clamped))))
         if record.policy_action is not None:
             rec.log("action/policy", rr.Scalars(np.asarray(record.policy_action, dtype=np.float64)))
         rec.log("action/executed", rr.Scalars(np.asarray(record.executed_action, dtype=np.float64)))
@@ -100,7 +103,8 @@ class EpisodeRecorder:
                 text += " (" + ", ".join(f"{k.rsplit('.', 1)[-1]} {v:.3f}" for k, v in record.camera_scores.items()) + ")"
         if env_anomaly:
             text += f" | ground truth: {env_anomaly_type or 'anomaly'}"
-        level = rr.TextLogLevel.WARN if (record.fail_safe is not None or record.stage) else rr.TextLogLevel.INFO
+        warn = record.fail_safe is not None or record.stage or record.clamped
+        level = rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO
         rec.log("events", rr.TextLog(text, level=level))
 
     def close(self) -> None:

@@ -15,7 +15,7 @@ class Decision(StrEnum):
 
     POLICY_ACTION = "policy action"  # the policy's action, its gripper through the filter
     RECOVERY_MOTION = "recovery motion"  # the ladder's (ER1's and a give-up's motion is zero)
-    HOLD = "hold"  # a fail-safe: zero motion, the gripper kept at its filtered command
+    HOLD = "hold"  # a fail-safe: no motion (the action space's hold), the gripper kept at its filtered command
     RELEASE_PAUSE = "release pause"  # a step of a release pause, the policy not run
 
 
@@ -34,9 +34,15 @@ class FailSafe(StrEnum):
     BUDGET_SPENT = "episode budget spent"
     BAD_OBSERVATION = "observation cannot be judged"  # a view or the state missing, malformed or NaN
     DETECTOR_ERROR = "detector failed"  # it raised, or returned no usable score
-    DETECTOR_TOO_SLOW = "detector over its latency budget"
+    DETECTOR_TOO_SLOW = "detector over its latency budget"  # no score within the watchdog's budget
+    STALE_INPUT = "stale input"  # a camera stalled while the arm moved, or the timestamp did not advance
     NO_POLICY_ACTION = "no policy action"
-    BAD_POLICY_ACTION = "policy action unusable"  # wrong shape or not finite
+    BAD_POLICY_ACTION = "policy action unusable"  # wrong type, shape, not finite, or far outside the envelope
+    POLICY_ERROR = "policy failed"  # the policy or its processors raised
+    POLICY_TOO_SLOW = "policy over its latency budget"  # no action within the watchdog's budget
+    LADDER_ERROR = "recovery ladder failed"  # the ladder (or the success model it draws from) raised
+    LOGGING_ERROR = "logging failed"  # the Rerun recording of the step raised
+    LAYER_ERROR = "safety layer failed"  # anything else in the layer's step raised
 
 
 class Release(StrEnum):
@@ -70,6 +76,11 @@ class StepRecord:
     executed_action: list[float] = field(default_factory=list)
     gripper_raw: float = math.nan
     gripper_filtered: float = math.nan
+    # Action components the envelope clamped (docs/decisions/0019-fail-safe-envelope.md); empty: none.
+    clamped: list[int] = field(default_factory=list)
+    stale_cameras: list[str] = field(default_factory=list)  # cameras whose frame repeated while the arm moved
+    # Held after giving up until the layer is reset (docs/decisions/0020-hold-until-reset.md).
+    awaiting_reset: bool = False
     event: str = ""  # the decision in words, for display
     layer_s: float = 0.0  # the monitor's own compute (scoring, ladder, filter)
     policy_s: float = 0.0

@@ -49,6 +49,12 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "gave_up": any(r.stage == Stage.GIVE_UP for r in records),
         "recovery_steps": sum(r.stage != Stage.NONE for r in records),
         "fail_safe_steps": sum(r.fail_safe is not None for r in records),
+        # Per kind (FailSafe's value), so a benchmark tells a stalled camera from a slow detector.
+        "fail_safe_kinds": dict(sorted(Counter(r.fail_safe.value for r in records if r.fail_safe).items())),
+        # Steps the action envelope clamped (docs/decisions/0019-fail-safe-envelope.md).
+        "envelope_clamp_steps": sum(bool(r.clamped) for r in records),
+        # Steps held after giving up until a reset (docs/decisions/0020-hold-until-reset.md).
+        "awaiting_reset_steps": sum(r.awaiting_reset for r in records),
         "policy_steps": sum(r.policy_action is not None for r in records),
         "layer_s": float(sum(r.layer_s for r in records if r.policy_action is not None)),
         "added_s": float(sum(r.step_s - r.policy_s for r in records if r.policy_action is not None)),
@@ -93,6 +99,9 @@ def safety_metrics(episodes: list[dict], ladder) -> dict:
         "release_pauses": sum(e["release_pauses"] for e in episodes),
         "release_pause_alarms": sum(e["release_pause_alarms"] for e in episodes),
         "fail_safe_steps": sum(e["fail_safe_steps"] for e in episodes),
+        "fail_safe_kinds": dict(sorted(sum((Counter(e["fail_safe_kinds"]) for e in episodes), Counter()).items())),
+        "envelope_clamp_steps": sum(e["envelope_clamp_steps"] for e in episodes),
+        "awaiting_reset_steps": sum(e["awaiting_reset_steps"] for e in episodes),
         # Per step the policy acted: the wall time the layer adds to the policy's own step (with
         # concurrent detection the scoring overlaps the policy) and the monitor's own compute time.
         "overhead": {"added_ms_per_policy_step": 1e3 * added_s / max(policy_steps, 1),

@@ -9,6 +9,7 @@ from safety_layer.evaluation import env_contract
 from safety_layer.evaluation.metrics import episode_metrics
 from safety_layer.layer import SafetyLayer
 from safety_layer.rerun_log import EpisodeRecorder
+from safety_layer.step_record import FailSafe
 
 
 def lerobot_frames(observation: dict) -> dict[str, np.ndarray]:
@@ -35,9 +36,14 @@ def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, se
         obs = preprocess_observation(observation)
         obs["task"] = env_contract.task_description(env)
         obs = env_preprocessor(obs)
-        action = env_postprocessor({ACTION: layer.select_action(obs)})[ACTION]
+        action = layer.select_action(obs)
         if recorder is not None:
-            recorder.log_step(layer.records[-1], lerobot_frames(obs), gt, gt_type)
+            try:
+                recorder.log_step(layer.records[-1], lerobot_frames(obs), gt, gt_type)
+            except Exception as error:  # the step's record is incomplete: do not act on it
+                action = layer.monitor.hold_instead(
+                    FailSafe.LOGGING_ERROR, f"the Rerun recording raised {type(error).__name__}: {error}")
+        action = env_postprocessor({ACTION: action})[ACTION]
         if frames_out is not None:
             frames_out.append(env.call("render")[0])
         observation, reward, terminated, truncated, info = env.step(action.cpu().numpy())

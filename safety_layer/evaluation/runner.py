@@ -79,6 +79,9 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
     layer_cfg = layer_config(cfg)
     owns_detector = detector is None
     detector, success_model = load_safety_artifacts(cfg, layer_cfg, detector)
+    if success_model is not None:  # before the env and policy are built (minutes), not at ER3's first use
+        layout = layer_cfg.layout
+        success_model.check_fits(layout.ee_pos_state_indices, layout.workspace_low, layout.workspace_high)
     envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)
     env = next(iter(next(iter(envs.values())).values()))
     max_steps = int(env.call("_max_episode_steps")[0])

@@ -3,10 +3,10 @@
 It fixes what the authors' ladder got wrong (docs/decisions/0009-recovery-ladder.md): every recovery
 step is a control step that counts against the episode budget, ER2 is a Gaussian offset in a random
 signed direction, targets are clipped to the workspace, stages escalate while the anomaly persists, and
-ER3 resets are capped, after which the layer gives up and holds still until the alarm has been clear
-for `settle_s` (then it hands back, as after any stage; `resume_after_give_up=False` holds still for the
-rest of the episode instead). Motions are relative end-effector translations computed from the observed
-state and bounded per step, so no simulator internals are needed and a real arm is driven the same way.
+ER3 resets are capped, after which the layer gives up and holds still until it is reset
+(`resume_after_give_up=True` hands back once the alarm has been clear for `settle_s` instead). Motions
+are relative end-effector translations computed from the observed state and bounded per step, so no
+simulator internals are needed and a real arm is driven the same way.
 
 Each stage runs to completion (ER1's pause, or a move plus `settle_s` of stillness) and is then
 judged on the debounced alarm: clear -> hand control back (the policy is reset, as its queued plan
@@ -19,22 +19,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from safety_layer.layout import RobotLayoutConfig
 from safety_layer.recovery.success_model import SuccessModel
-
-
-@dataclass
-class RobotLayoutConfig:
-    """Where the layer finds the EE position in observation.state and how actions are laid out."""
-
-    ee_pos_state_indices: list[int]
-    translation_action_indices: list[int]
-    gripper_action_index: int
-    action_dim: int
-    # Per-step bound on each translation component of an action (the env's own clip, in metres).
-    max_translation_per_step: float
-    fps: float
-    workspace_low: list[float]
-    workspace_high: list[float]
 
 
 @dataclass
@@ -48,10 +34,12 @@ class RecoveryConfig:
     move_timeout_s: float = 3.0
     # ER3 restarts per episode; when they are spent and the anomaly persists the layer gives up.
     max_resets: int = 2
-    # After giving up, hand back to the policy once the alarm has been clear for settle_s. An anomaly that
-    # outlasts the ladder (a bowl taken away for longer than the recovery takes) is then not the end of
-    # the episode. False: hold still until the episode ends.
-    resume_after_give_up: bool = True
+    # After giving up, hold still until the layer is reset (`SafetyLayer.reset()`: a new episode, or an
+    # operator's acknowledgement on a robot), as a protective stop asks for a deliberate reset
+    # (docs/decisions/0020-hold-until-reset.md). True (an explicit opt-in): hand back to the policy once
+    # the alarm has been clear for settle_s, so an anomaly that outlasts the ladder is not the end of
+    # the episode (docs/decisions/0009-recovery-ladder.md).
+    resume_after_give_up: bool = False
     # When ER1 or ER2 clears the anomaly, first move to a start pose drawn from the success model (as ER3
     # does), then hand back with the policy reset. For policies that resume poorly from where they were
     # stopped: octo succeeded in 14 of 33 paper-suite episodes handed back in place after ER1/ER2, and
@@ -98,6 +86,8 @@ class RecoveryLadder:
         if config.hand_back_from_start and success_model is None:
             raise ValueError("recovery.hand_back_from_start needs a success model to draw start poses from: pass "
                              "--success_model.path=DIR or set recovery.hand_back_from_start=false")
+        if success_model is not None:
+            success_model.check_fits(layout.ee_pos_state_indices, layout.workspace_low, layout.workspace_high)
         self.config, self.layout, self.success_model = config, layout, success_model
         self.workspace_low = np.asarray(layout.workspace_low, dtype=np.float64)
         self.workspace_high = np.asarray(layout.workspace_high, dtype=np.float64)
@@ -131,6 +121,8 @@ class RecoveryLadder:
         return max(1, round(seconds * self.layout.fps))
 
     def _start(self, stage: Stage, ee_pos: np.ndarray) -> str:
+        # ER3's target first: a success model that raises leaves the ladder as it was, to try again.
+        target = self._start_pose() if stage == Stage.ER3 else None
         self.stage, self._returning = stage, False
         self.attempts[stage] += 1
         if stage == Stage.GIVE_UP:
@@ -147,7 +139,7 @@ class RecoveryLadder:
             detail = f"offset {np.round(target - ee_pos, 4).tolist()} m"
         else:
             self.resets_used += 1
-            target = self._move_to_start_pose()
+            self._move_to(target)
             return f"ER3: move reset {self.resets_used}/{self.config.max_resets} to {np.round(target, 3).tolist()}"
         self._move_to(target)
         return f"{stage.name}: move {detail}"
@@ -157,10 +149,8 @@ class RecoveryLadder:
         self._move_steps_left = self._steps(self.config.move_timeout_s)
         self._hold_steps_left = self._steps(self.config.settle_s)
 
-    def _move_to_start_pose(self) -> np.ndarray:
-        target = self.success_model.sample(1, self.rng, self.workspace_low, self.workspace_high)[0]
-        self._move_to(target)
-        return target
+    def _start_pose(self) -> np.ndarray:
+        return self.success_model.sample(1, self.rng, self.workspace_low, self.workspace_high)[0]
 
     def _motion(self, ee_pos: np.ndarray) -> np.ndarray:
         """One bounded relative step toward the target, or zero once it is reached or timed out."""
@@ -195,8 +185,9 @@ class RecoveryLadder:
         finished = self.stage
         reset_policy = finished == Stage.ER3
         if not alarm and self.config.hand_back_from_start and finished != Stage.ER3 and not self._returning:
+            target = self._start_pose()
             self._returning = True
-            target = self._move_to_start_pose()
+            self._move_to(target)
             return LadderDecision(self.stage, self._motion(ee_pos),
                                   f"{finished.name} cleared the anomaly: move to start pose "
                                   f"{np.round(target, 3).tolist()} before handing back")

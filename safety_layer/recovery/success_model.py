@@ -31,7 +31,9 @@ class SuccessModel:
         metadata: dict | None = None,
         support_low: np.ndarray | None = None,
         support_high: np.ndarray | None = None,
+        source: str = "the success model",
     ):
+        self.source = source  # what errors name: the file it was loaded from, when it was
         self.weights = np.asarray(weights, dtype=np.float64)
         self.means = np.asarray(means, dtype=np.float64)
         self.covariances = np.asarray(covariances, dtype=np.float64)
@@ -49,6 +51,29 @@ class SuccessModel:
             raise ValueError(f"support bounds must have shape ({d},), got {self.support_low.shape} and "
                              f"{self.support_high.shape}")
         self.metadata = metadata or {}
+
+    def check_fits(self, ee_pos_state_indices: list[int], workspace_low: list[float],
+                   workspace_high: list[float]) -> None:
+        """Raises ValueError, naming the source and the fix, unless the model can give ER3 its targets: one
+        dimension per EE position component, finite parameters, and poses drawable inside the workspace
+        and the fitted box (checked by drawing a few with a fixed seed), so ER3 never fails mid-episode."""
+        d = len(ee_pos_state_indices)
+        if self.dim != d:
+            raise ValueError(f"{self.source}: fitted on {self.dim}-dimensional poses, but the layer's "
+                             f"layout.ee_pos_state_indices {list(ee_pos_state_indices)} give {d}; refit it with "
+                             "safety-fit-success-model on this robot's layout")
+        params = [self.weights, self.means, self.covariances]
+        if self.support_low is not None:
+            params += [self.support_low, self.support_high]
+        if not all(np.all(np.isfinite(p)) for p in params) or not np.all(self.weights > 0):
+            raise ValueError(f"{self.source}: weights, means, covariances or support are not finite (or a "
+                             "weight is not > 0); refit it with safety-fit-success-model")
+        try:
+            self.sample(8, np.random.default_rng(0), np.asarray(workspace_low, float),
+                        np.asarray(workspace_high, float), max_draws_per_sample=200)
+        except RuntimeError as error:
+            raise ValueError(f"{self.source}: its poses lie outside layout.workspace_low/high "
+                             f"{list(workspace_low)}..{list(workspace_high)} ({error})") from error
 
     @property
     def n_components(self) -> int:
@@ -162,10 +187,14 @@ class SuccessModel:
             path = path / SUCCESS_MODEL_FILENAME
         if not path.is_file():
             raise FileNotFoundError(f"no success model at {path}; fit one with `safety-fit-success-model`")
-        payload = json.loads(path.read_text())
-        # Files written before the support was stored have none: they sample within the workspace only.
-        return cls(payload["weights"], payload["means"], payload["covariances"], payload.get("metadata"),
-                   payload.get("support_low"), payload.get("support_high"))
+        try:
+            payload = json.loads(path.read_text())
+            # Files written before the support was stored have none: they sample within the workspace only.
+            return cls(payload["weights"], payload["means"], payload["covariances"], payload.get("metadata"),
+                       payload.get("support_low"), payload.get("support_high"), source=str(path))
+        except (ValueError, KeyError, TypeError) as error:  # JSONDecodeError is a ValueError
+            raise ValueError(f"{path}: not a success model written by safety-fit-success-model "
+                             f"({type(error).__name__}: {error}); refit it") from error
 
 
 def load_start_poses(

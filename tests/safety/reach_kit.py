@@ -1,7 +1,7 @@
 """A small real env and policy for testing the safety layer and `safety-eval` without the bowl scene.
 
 ReachEnv: a point end effector that must reach a goal; agent_pos = [x, y, z, gripper]; two 16x16
-cameras; an optional "occluder" anomaly blacks out the wrist camera for a while and is reported in
+cameras, each with a top row that shows the position; an optional "occluder" anomaly blacks out the wrist camera for a while and is reported in
 info["anomaly"] / info["anomaly_type"] like the bowl env does. ReachPolicy: a real PreTrainedPolicy
 (a linear layer) whose weights encode a proportional controller toward the goal.
 """
@@ -57,10 +57,13 @@ class ReachEnv(gym.Env):
     def _obs(self):
         shade = int(40 + 200 * np.clip(self.pos[0], 0, 1))
         wrist = np.full((IMAGE, IMAGE, 3), shade, np.uint8)
+        scene = np.full((IMAGE, IMAGE, 3), 128, np.uint8)
+        # The top row shows where the arm is, as a real camera's view changes as it moves (so an unchanged
+        # frame while the arm moves is a stalled camera, which the layer holds on).
+        wrist[0, :] = scene[0, :] = np.clip(128 + 400 * (self.pos - GOAL), 0, 255).astype(np.uint8)
         if self._occluded():
             wrist[:] = 0
-        return {"agent_pos": np.concatenate([self.pos, [self.gripper]]),
-                "pixels": {"wrist": wrist, "scene": np.full((IMAGE, IMAGE, 3), 128, np.uint8)}}
+        return {"agent_pos": np.concatenate([self.pos, [self.gripper]]), "pixels": {"wrist": wrist, "scene": scene}}
 
     def _info(self):
         occluded, reached = self._occluded(), bool(np.linalg.norm(self.pos - GOAL) < 0.02)

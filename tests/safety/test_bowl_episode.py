@@ -98,6 +98,9 @@ def test_covered_camera_triggers_er1_and_episode_succeeds(tmp_path):
     pre, post = make_processors()
     layer_cfg = resolve_preset("bowl")
     layer_cfg.max_episode_steps = 200
+    # The cover outlasts the ladder: this episode succeeds by the opt-in hand-back after giving up
+    # (the default holds until reset; docs/decisions/0020-hold-until-reset.md).
+    layer_cfg.recovery.resume_after_give_up = True
     layer = SafetyLayer.build(policy, pre, post, layer_cfg, BrightnessScorer(threshold=0.7), success_model)
     env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy.config)
 

@@ -30,7 +30,7 @@ PRESET = {
 }
 ENTITIES = ["/camera/wrist", "/camera/scene", "/safety/score", "/safety/threshold", "/safety/anomaly",
             "/safety/recovery_stage", "/action/policy", "/action/executed", "/gripper/raw",
-            "/gripper/filtered", "/env/anomaly", "/events"]
+            "/gripper/filtered", "/env/anomaly", "/events", "/safety/envelope_clamped"]
 
 
 def rrd_print(path: Path, *flags: str) -> str:
@@ -313,7 +313,9 @@ def test_a_detector_process_whose_worker_died_holds_the_arm_still(tmp_path):
     from safety_layer.layer_config import SafetyLayerConfig
     from safety_layer.recovery.ladder import RecoveryConfig
 
-    reach_detector("wrist", reach_frames("wrist", 30)).save_pretrained(tmp_path / "det")
+    det = reach_detector("wrist", reach_frames("wrist", 30))
+    det.threshold = covered_wrist_threshold(det)  # a loadable artifact has a finite threshold
+    det.save_pretrained(tmp_path / "det")
     with DetectorProcess(tmp_path / "det") as detector:
         config = SafetyLayerConfig(layout=LAYOUT, frame_shape=[16, 16, 3], recovery=RecoveryConfig(max_resets=0))
         layer = SafetyLayer.build(make_policy(), *make_processors(), config, detector)

@@ -49,7 +49,7 @@ def test_escalation_order_and_give_up_when_anomaly_persists(layout, success_mode
 
 
 def test_after_giving_up_it_hands_back_once_the_alarm_stays_clear(layout, success_model):
-    cfg = RecoveryConfig(er1_hold_s=0.5, settle_s=0.5, max_resets=1)
+    cfg = RecoveryConfig(er1_hold_s=0.5, settle_s=0.5, max_resets=1, resume_after_give_up=True)  # the opt-in
     ladder = RecoveryLadder(cfg, layout, success_model)
     decisions, _ = _run(ladder, [True] * 80)
     assert ladder.stage == Stage.GIVE_UP
@@ -66,8 +66,9 @@ def test_after_giving_up_it_hands_back_once_the_alarm_stays_clear(layout, succes
     assert ladder.attempts[Stage.ER3] == 1 and ladder.resets_used == 1
 
 
-def test_without_resume_giving_up_holds_still_for_the_rest_of_the_episode(layout, success_model):
-    cfg = RecoveryConfig(er1_hold_s=0.5, max_resets=0, resume_after_give_up=False)
+def test_by_default_giving_up_holds_still_until_reset(layout, success_model):
+    cfg = RecoveryConfig(er1_hold_s=0.5, max_resets=0)
+    assert not cfg.resume_after_give_up  # docs/decisions/0020-hold-until-reset.md
     ladder = RecoveryLadder(cfg, layout, success_model)
     _run(ladder, [True] * 40)
     decisions, trajectory = _run(ladder, [False] * 50)

@@ -39,7 +39,10 @@ def test_nominal_step_executes_policy_action_with_filtered_gripper(obs):
     rec = layer.records[-1]
     assert action.shape == (1, 4) and rec.fail_safe is None and rec.stage == Stage.NONE
     assert rec.decision == Decision.POLICY_ACTION and rec.alarm_source == AlarmSource.NONE
-    np.testing.assert_allclose(action[0, :3].numpy(), rec.policy_action[:3], rtol=1e-6)
+    # The envelope bounds each translation by the layout's per-step limit, as the env itself clips.
+    bounded = np.clip(rec.policy_action[:3], -0.03, 0.03)
+    np.testing.assert_allclose(action[0, :3].numpy(), bounded, rtol=1e-6)
+    assert rec.clamped == [i for i in range(3) if abs(rec.policy_action[i]) > 0.03]
     assert rec.gripper_raw == 0.0 and rec.gripper_filtered == 0.0 and 0 <= rec.score < 0.9
 
 
@@ -80,7 +83,7 @@ class SlowScorer(BrightnessScorer):
     (SlowScorer(), FailSafe.DETECTOR_TOO_SLOW, "over the 10 ms budget"),
 ])
 def test_fail_safe_on_detector_exception_and_latency(obs, detector, kind, reason):
-    layer = make_layer(detector, detector_latency_budget_s=0.01)
+    layer = make_layer(detector, detector_budget_periods=0.1)  # 10 ms at 10 fps
     layer.reset()
     action = layer.select_action(obs)
     assert layer.records[-1].fail_safe == kind and reason in layer.records[-1].fail_safe_detail
@@ -123,12 +126,15 @@ def test_concurrent_detection_overlaps_scoring_with_the_policy_and_decides_the_s
     assert step_s[True] < 0.085  # both at once
 
 
-def test_batch_larger_than_one_is_refused(obs):
+def test_batch_larger_than_one_is_refused_with_a_hold(obs):
+    # A batch is a wiring mistake, but the loop never crashes on it: the step holds and says why.
     layer = make_layer()
     layer.reset()
     batched = {k: torch.cat([v, v]) if isinstance(v, torch.Tensor) else v * 2 for k, v in obs.items()}
-    with pytest.raises(ValueError, match="batch size 2"):
-        layer.select_action(batched)
+    action = layer.select_action(batched)
+    rec = layer.records[-1]
+    assert rec.fail_safe == FailSafe.BAD_OBSERVATION and "batch of 2" in rec.fail_safe_detail
+    assert "batch size 1" in rec.fail_safe_detail and action.tolist() == [[0.0, 0.0, 0.0, 0.0]]
 
 
 def run_episode(layer, env, seed, max_steps):
@@ -265,16 +271,20 @@ class ThreadRecordingPolicyMixin:
         return super().select_action(batch)
 
 
-def test_concurrent_detection_runs_the_policy_inline_on_frames_the_stride_skips():
+@pytest.mark.parametrize("budget", [None, 5.0])
+def test_concurrent_detection_runs_the_policy_inline_on_frames_the_stride_skips(budget):
+    """Without a policy watchdog the skipped frames' policy calls stay on the control thread; with one
+    every call runs on the policy's worker, so it can be bounded."""
     policy = make_policy()
     policy.__class__ = type("ThreadRecordingPolicy", (ThreadRecordingPolicyMixin, type(policy)), {})
     policy.threads = []
-    layer = make_layer(CountingScorer(threshold=0.9), policy=policy, detection_stride=3, concurrent_detection=True)
+    layer = make_layer(CountingScorer(threshold=0.9), policy=policy, detection_stride=3, concurrent_detection=True,
+                       policy_budget_periods=budget)
     run_episode(layer, ReachEnv(), seed=0, max_steps=9)
     layer.close()
     on_worker = [name.startswith("safety-policy") for name in policy.threads]
     assert len(on_worker) == len(layer.records) >= 4
-    assert on_worker == [step % 3 == 0 for step in range(len(layer.records))]
+    assert on_worker == [budget is not None or step % 3 == 0 for step in range(len(layer.records))]
 
 
 def test_detection_stride_still_holds_still_when_a_skipped_frame_is_missing(obs):
