@@ -10,19 +10,37 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
-from safety_layer.detector.backbone import ResNetTrunk, build_backbone, feature_dim
-from safety_layer.detector.bank import MemoryBank
+from safety_layer.detector.artifact import (
+    BACKBONE_FILE,
+    BANK_FILE,
+    CONFIG_FILE,
+    FORMAT_VERSION,
+    MULTI_CAMERA_FILE,
+    RESTORE,
+    check_bank,
+    check_debounce,
+    check_operating_points,
+    check_parameters,
+    fail,
+    field,
+    load_tensors,
+    naming,
+    positive_int,
+    read_json,
+)
+from safety_layer.detector.backbone import (
+    FEATURE_DIMS,
+    FEATURE_LAYERS,
+    ResNetTrunk,
+    build_backbone,
+    feature_dim,
+)
+from safety_layer.detector.bank import INDEX_TYPES, MemoryBank
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.preprocess import frames_to_tensor, validate_frames, validate_roi
 from safety_layer.detector.scorer import CalibratedScorer
-
-CONFIG_FILE = "config.json"
-BACKBONE_FILE = "backbone.safetensors"
-BANK_FILE = "bank.safetensors"
-MULTI_CAMERA_FILE = "multi_camera.json"
-FORMAT_VERSION = 1
 
 
 class _FeaturePass(torch.nn.Module):
@@ -91,7 +109,8 @@ class AnomalyDetector(DetectorMember):
         debounce_n: int = 2, debounce_m: int = 3, batch_size: int = 64, device: str | torch.device = "cpu",
         roi: tuple[float, float, float, float] | None = None, extra: dict | None = None,
     ):
-        image_dim, state_dim = feature_dim(arch, backbone.feature_layer), self._conditioning_dim()
+        image_dim = feature_dim(arch, backbone.feature_layer)
+        state_dim = self._conditioning_dim({name: getattr(self, name) for name in self.kind_params})
         if image_dim + state_dim != bank.dim:
             raise ValueError(f"bank feature dim {bank.dim} does not match {arch} {backbone.feature_layer}'s "
                              f"{image_dim}" + (f" + {state_dim} state dims" if state_dim else ""))
@@ -111,10 +130,6 @@ class AnomalyDetector(DetectorMember):
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}
         # Trace now, so that the first frame at run time is not the one that pays for it.
         self._feature_pass(self._to_tensor(np.zeros((1, *self.frame_hw, 3), np.uint8)))
-
-    def _conditioning_dim(self) -> int:
-        """Bank dimensions beyond the image features (a state-conditioned temporal member's)."""
-        return 0
 
     @property
     def feature_dim(self) -> int:
@@ -177,11 +192,50 @@ class AnomalyDetector(DetectorMember):
         return directory
 
     @classmethod
+    def _conditioning_dim(cls, kind_params: dict) -> int:
+        """Bank dimensions beyond the image features, for this kind's parameters (a state-conditioned
+        temporal member's)."""
+        return 0
+
+    @classmethod
+    def _checked_config(cls, path: Path, cfg: dict, kind_params: dict, as_member: bool) -> int:
+        """Checks the config's fields (`artifact`); returns the bank's feature dimension they imply."""
+        arch, layer = field(path, cfg, "arch"), cfg.get("feature_layer", "layer4")
+        if arch not in FEATURE_DIMS:
+            raise fail(path, "arch", f"is {arch!r}; known backbones: {sorted(FEATURE_DIMS)}")
+        if layer not in FEATURE_LAYERS:
+            raise fail(path, "feature_layer", f"is {layer!r}; choose one of {FEATURE_LAYERS}")
+        frame_hw = field(path, cfg, "frame_hw")
+        if not (isinstance(frame_hw, list) and len(frame_hw) == 2):
+            raise fail(path, "frame_hw", f"is {frame_hw!r}, not [height, width]")
+        for i, name in enumerate(("height", "width")):
+            positive_int(path, {name: frame_hw[i]}, name, "frame_hw.")
+        positive_int(path, cfg, "image_size")
+        if not isinstance(field(path, cfg, "camera_key"), str):
+            raise fail(path, "camera_key", f"is {cfg['camera_key']!r}, not an observation key")
+        if not as_member:
+            check_operating_points(path, cfg, positive=True)
+        check_debounce(path, cfg)
+        bank = field(path, cfg, "bank")
+        if not isinstance(bank, dict) or bank.get("index") not in INDEX_TYPES:
+            raise fail(path, "bank.index", f"is {bank.get('index') if isinstance(bank, dict) else bank!r}; "
+                       f"choose one of {INDEX_TYPES}")
+        positive_int(path, bank, "k", "bank.")
+        dim = positive_int(path, cfg, "feature_dim")
+        image_dim, state_dim = feature_dim(arch, layer), cls._conditioning_dim(kind_params)
+        if image_dim + state_dim != dim:
+            raise fail(path, "feature_dim", f"bank feature dim {dim} does not match {arch} {layer}'s {image_dim}"
+                       + (f" + {state_dim} state dims" if state_dim else ""))
+        return dim
+
+    @classmethod
     def from_pretrained(
         cls, directory: str | Path, *, camera_key: str | None = None, frame_hw: tuple[int, int] | None = None,
-        feature_dim: int | None = None, device: str | torch.device = "cpu",
+        feature_dim: int | None = None, device: str | torch.device = "cpu", as_member: bool = False,
     ) -> "AnomalyDetector":
-        """Loads a saved detector; the optional expectations fail loudly if the artifact does not match."""
+        """Loads a saved detector, its files checked first (`artifact`, which names the file and field at
+        fault); the optional expectations fail loudly if the artifact does not match. `as_member`: loaded
+        into a `MultiCameraDetector`, whose own threshold decides, so this one's is not checked."""
         directory = Path(directory)
         config_path = directory / CONFIG_FILE
         if not config_path.is_file():
@@ -189,44 +243,48 @@ class AnomalyDetector(DetectorMember):
                 raise ValueError(f"{directory} holds a multi-camera detector: load it with "
                                  "safety_layer.detector.load_detector(path) or MultiCameraDetector.from_pretrained")
             raise FileNotFoundError(f"{directory} is not a detector directory (no {CONFIG_FILE})")
-        cfg = json.loads(config_path.read_text())
+        cfg = read_json(config_path, "the detector's config")
         kind = cfg.get("kind", "frame")  # artifacts from before temporal detectors hold frame detectors
         if kind != cls.kind:
             raise ValueError(f"{directory} holds a {kind!r} detector, not a {cls.kind!r} one: load it with "
                              "safety_layer.detector.load_detector(path)")
-        if camera_key is not None and camera_key != cfg["camera_key"]:
-            raise ValueError(f"detector {directory} was trained on camera {cfg['camera_key']!r}, not {camera_key!r}")
-        if frame_hw is not None and tuple(frame_hw) != tuple(cfg["frame_hw"]):
-            raise ValueError(f"detector {directory} expects {tuple(cfg['frame_hw'])} frames, not {tuple(frame_hw)}")
-        if feature_dim is not None and feature_dim != cfg["feature_dim"]:
-            raise ValueError(f"detector {directory} has feature dim {cfg['feature_dim']}, not {feature_dim}")
-        bank_tensors = load_file(str(directory / BANK_FILE))
-        if bank_tensors["features"].shape[1] != cfg["feature_dim"]:
-            raise ValueError(
-                f"{BANK_FILE} holds {bank_tensors['features'].shape[1]}-d features but {CONFIG_FILE} "
-                f"says {cfg['feature_dim']}: the files come from different detectors"
-            )
+        if camera_key is not None and camera_key != cfg.get("camera_key"):
+            raise ValueError(f"detector {directory} was trained on camera {cfg.get('camera_key')!r}, not {camera_key!r}")
+        if frame_hw is not None and tuple(frame_hw) != tuple(cfg.get("frame_hw", ())):
+            raise ValueError(f"detector {directory} expects {tuple(cfg.get('frame_hw', ()))} frames, not {tuple(frame_hw)}")
+        if feature_dim is not None and feature_dim != cfg.get("feature_dim"):
+            raise ValueError(f"detector {directory} has feature dim {cfg.get('feature_dim')}, not {feature_dim}")
+        bank_path, backbone_path = directory / BANK_FILE, directory / BACKBONE_FILE
+        bank_tensors = load_tensors(bank_path, "the memory bank")
+        check_bank(bank_path, bank_tensors, positive_int(config_path, cfg, "feature_dim"))
+        kind_params = {k: cfg[k] for k in cls.kind_params if k in cfg}  # older artifacts: the defaults
+        cls._checked_config(config_path, cfg, kind_params, as_member)
         # Artifacts from before feature layers were selectable used the final stage.
         backbone = build_backbone(cfg["arch"], init="random", feature_layer=cfg.get("feature_layer", "layer4"))
-        missing, unexpected = backbone.load_state_dict(load_file(str(directory / BACKBONE_FILE)), strict=False)
+        state = load_tensors(backbone_path, "the backbone's weights")
+        check_parameters(backbone_path, state)
+        try:
+            missing, unexpected = backbone.load_state_dict(state, strict=False)
+        except RuntimeError as err:  # shape mismatches
+            raise fail(backbone_path, "", f"does not fit a {cfg['arch']} backbone ({err})", RESTORE) from err
         if missing or unexpected:
-            raise ValueError(f"{BACKBONE_FILE} does not fit a {cfg['arch']} backbone: missing {missing[:3]}, "
-                             f"unexpected {unexpected[:3]}")
+            raise fail(backbone_path, "", f"does not fit a {cfg['arch']} backbone: missing {missing[:3]}, "
+                       f"unexpected {unexpected[:3]}", RESTORE)
         bank_params = cfg["bank"]
-        bank = MemoryBank(
-            bank_tensors["features"], bank_tensors["mean"], bank_tensors["std"], index_type=bank_params["index"],
-            k=bank_params["k"], ivf_nlist=bank_params["ivf_nlist"], ivf_nprobe=bank_params["ivf_nprobe"],
-            hnsw_m=bank_params["hnsw_m"], sparse_scaling=bank_params.get("sparse_scaling", False),
-            spacing=bank_tensors.get("spacing"),
-        )
-        kind_params = {k: cfg[k] for k in cls.kind_params if k in cfg}  # older artifacts: the defaults
         # `release`: an older artifact's release check, removed (docs/decisions/0011-removed-options.md); it
         # and its release_bank.safetensors are ignored.
         known = {"format_version", "kind", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi",
                  "feature_dim", "threshold", "threshold_info", "debounce", "bank", "release", *kind_params}
-        return cls(
-            backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
-            image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
-            debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device, roi=cfg.get("roi"),
-            extra={k: v for k, v in cfg.items() if k not in known}, **kind_params,
-        )
+        with naming(config_path):
+            bank = MemoryBank(
+                bank_tensors["features"], bank_tensors["mean"], bank_tensors["std"], index_type=bank_params["index"],
+                k=bank_params["k"], ivf_nlist=bank_params.get("ivf_nlist"), ivf_nprobe=bank_params.get("ivf_nprobe", 8),
+                hnsw_m=bank_params.get("hnsw_m", 32), sparse_scaling=bank_params.get("sparse_scaling", False),
+                spacing=bank_tensors.get("spacing"),
+            )
+            return cls(
+                backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
+                image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
+                debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device, roi=cfg.get("roi"),
+                extra={k: v for k, v in cfg.items() if k not in known}, **kind_params,
+            )

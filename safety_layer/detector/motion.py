@@ -93,8 +93,10 @@ class MotionDetector(AnomalyDetector):
         self._state_history: deque[np.ndarray] = deque(maxlen=self.lag)
         super().__init__(backbone, bank, **kwargs)
 
-    def _conditioning_dim(self) -> int:
-        return 0 if self.state_key is None else 2 * len(self.state_indices)
+    @classmethod
+    def _conditioning_dim(cls, kind_params: dict) -> int:
+        state_key, state_indices = kind_params.get("state_key"), kind_params.get("state_indices") or []
+        return 0 if state_key is None else 2 * len(state_indices)
 
     @property
     def state_keys(self) -> tuple[str, ...]:

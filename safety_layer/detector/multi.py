@@ -28,15 +28,29 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.numpy import load_file, save_file
+from safetensors.numpy import save_file
 
+from safety_layer.detector.artifact import (
+    CONFIG_FILE,
+    FORMAT_VERSION,
+    MULTI_CAMERA_FILE,
+    check_calibration_scores,
+    check_debounce,
+    check_normalizers,
+    check_operating_points,
+    fail,
+    field,
+    load_tensors,
+    member_directory,
+    naming,
+    read_json,
+)
 from safety_layer.detector.debounce import NofMDebounce
-from safety_layer.detector.detector import CONFIG_FILE, MULTI_CAMERA_FILE, AnomalyDetector, DetectorMember
+from safety_layer.detector.detector import AnomalyDetector, DetectorMember
 from safety_layer.detector.motion import MotionDetector
 from safety_layer.detector.scorer import AnomalyScorer, CalibratedScorer
 from safety_layer.detector.sharpness import SharpnessDetector
 
-FORMAT_VERSION = 1
 DETECTOR_KINDS = {cls.kind: cls for cls in (AnomalyDetector, MotionDetector, SharpnessDetector)}
 # A member's name: its camera key, with the suffix of its kind for members that are not frame detectors.
 MEMBER_SUFFIXES = {MotionDetector.kind: "_motion", SharpnessDetector.kind: "_sharpness"}
@@ -230,30 +244,40 @@ class MultiCameraDetector(CalibratedScorer):
 
     @classmethod
     def from_pretrained(cls, directory: str | Path, *, device: str | torch.device = "cpu") -> "MultiCameraDetector":
+        """Loads a saved detector, its files checked first (`artifact`): members only from inside
+        `directory`, finite and positive normalizers and thresholds, finite calibration scores."""
         directory = Path(directory)
         path = directory / MULTI_CAMERA_FILE
         if not path.is_file():
             raise FileNotFoundError(f"{directory} is not a multi-camera detector directory (no {MULTI_CAMERA_FILE})")
-        cfg = json.loads(path.read_text())
-        members = {}
-        for name, subdir in cfg["members"].items():
-            if not (directory / subdir / CONFIG_FILE).is_file():
-                raise FileNotFoundError(f"{path} lists member {name!r} in {directory / subdir}, which holds no detector")
-            members[name] = _load_member(directory / subdir, device)
+        cfg = read_json(path, "the multi-camera detector's config")
+        listed = field(path, cfg, "members")
+        if not isinstance(listed, dict) or len(listed) < 2:
+            raise fail(path, "members", f"is {listed!r}, not an object naming >= 2 member directories")
+        subdirs = {name: member_directory(path, directory, name, subdir) for name, subdir in listed.items()}
         combination = cfg.get("combination", "max_ratio")  # artifacts written before combinations were selectable
         if combination not in COMBINATIONS:
             raise ValueError(f"{path} combines its members by {combination!r}, which this version does not have "
                              f"(it has {sorted(COMBINATIONS)}; min_p was removed, docs/decisions/0011-removed-options.md): "
                              "retrain the detector")
+        normalizers = check_normalizers(path, field(path, cfg, "normalizers"), listed)
+        check_operating_points(path, cfg, positive=True)  # combined scores are ratios and ranks, >= 0
+        n, m = check_debounce(path, cfg)
         calibration = directory / CALIBRATION_SCORES_FILE
         if combination in RANKED_COMBINATIONS and not calibration.is_file():
             raise FileNotFoundError(f"{path} combines its members by {combination}, which needs their calibration scores in "
                                     f"{calibration}; that file is missing: copy the whole detector directory")
+        calibration_scores = None
+        if calibration.is_file():
+            calibration_scores = load_tensors(calibration, "the members' calibration scores", framework="numpy")
+            check_calibration_scores(calibration, calibration_scores, listed)
+        # A member's own threshold does not decide here (the normalizers and this threshold do).
+        members = {name: _load_member(subdir, device, as_member=True) for name, subdir in subdirs.items()}
         known = {"format_version", "members", "combination", "normalizers", "threshold", "threshold_info", "debounce"}
-        return cls(members, cfg["normalizers"], cfg["threshold"], cfg["threshold_info"], cfg["debounce"]["n"],
-                   cfg["debounce"]["m"], extra={k: v for k, v in cfg.items() if k not in known},
-                   combination=combination,
-                   calibration_scores=load_file(str(calibration)) if calibration.is_file() else None)
+        with naming(path):
+            return cls(members, normalizers, cfg["threshold"], cfg["threshold_info"], n, m,
+                       extra={k: v for k, v in cfg.items() if k not in known}, combination=combination,
+                       calibration_scores=calibration_scores)
 
 
 def _checked_calibration_scores(calibration_scores: dict | None, members: dict, combination: str) -> dict[str, np.ndarray]:
@@ -269,15 +293,15 @@ def _checked_calibration_scores(calibration_scores: dict | None, members: dict, 
     return checked
 
 
-def _load_member(directory: Path, device) -> DetectorMember:
+def _load_member(directory: Path, device, as_member: bool = False) -> DetectorMember:
     """The detector of whichever kind `directory`'s config names."""
     config = directory / CONFIG_FILE
     if not config.is_file():
         return AnomalyDetector.from_pretrained(directory, device=device)  # raises its clear error
-    kind = json.loads(config.read_text()).get("kind", AnomalyDetector.kind)
+    kind = read_json(config, "the detector's config").get("kind", AnomalyDetector.kind)
     if kind not in DETECTOR_KINDS:
         raise ValueError(f"{config} holds a {kind!r} detector; known kinds: {sorted(DETECTOR_KINDS)}")
-    return DETECTOR_KINDS[kind].from_pretrained(directory, device=device)
+    return DETECTOR_KINDS[kind].from_pretrained(directory, device=device, as_member=as_member)
 
 
 def load_detector(directory: str | Path, *, device: str | torch.device = "cpu") -> DetectorMember | MultiCameraDetector:

@@ -15,10 +15,22 @@ import json
 from pathlib import Path
 
 import numpy as np
-from safetensors.numpy import load_file, save_file
+from safetensors.numpy import save_file
 
+from safety_layer.detector.artifact import (
+    CONFIG_FILE,
+    FORMAT_VERSION,
+    RESTORE,
+    check_debounce,
+    check_operating_points,
+    fail,
+    finite_array,
+    load_tensors,
+    naming,
+    read_json,
+)
 from safety_layer.detector.debounce import NofMDebounce
-from safety_layer.detector.detector import CONFIG_FILE, FORMAT_VERSION, DetectorMember
+from safety_layer.detector.detector import DetectorMember
 from safety_layer.detector.preprocess import crop_roi, validate_frames, validate_roi
 
 STATISTICS_FILE = "statistics.safetensors"
@@ -103,25 +115,37 @@ class SharpnessDetector(DetectorMember):
         return directory
 
     @classmethod
-    def from_pretrained(cls, directory: str | Path, **_device) -> "SharpnessDetector":
-        """Loads a saved member (it runs on numpy: a `device` argument is accepted and ignored)."""
+    def from_pretrained(cls, directory: str | Path, *, as_member: bool = False, **_device) -> "SharpnessDetector":
+        """Loads a saved member, its files checked first (`artifact`; its threshold only when it decides, not
+        `as_member` of a `MultiCameraDetector`); it runs on numpy: a `device` argument is accepted and ignored."""
         directory = Path(directory)
         config_path = directory / CONFIG_FILE
         if not config_path.is_file():
             raise FileNotFoundError(f"{directory} is not a detector directory (no {CONFIG_FILE})")
-        cfg = json.loads(config_path.read_text())
+        cfg = read_json(config_path, "the detector's config")
         if cfg.get("kind") != cls.kind:
             raise ValueError(f"{directory} holds a {cfg.get('kind', 'frame')!r} detector, not a {cls.kind!r} one: "
                              "load it with safety_layer.detector.load_detector(path)")
         if cfg.get("scales") != list(SCALES) or cfg.get("directions") != list(DIRECTIONS):
             raise ValueError(f"{config_path} measures detail at scales {cfg.get('scales')} in directions "
                              f"{cfg.get('directions')}; this version measures {list(SCALES)} and {list(DIRECTIONS)}")
-        if not (directory / STATISTICS_FILE).is_file():
-            raise FileNotFoundError(f"{directory / STATISTICS_FILE} is missing: copy the whole detector directory")
-        stats = load_file(str(directory / STATISTICS_FILE))
+        # A shortfall of detail is negative on frames more detailed than the nominal mean: any finite level.
+        if not as_member:
+            check_operating_points(config_path, cfg, positive=False)
+        n, m = check_debounce(config_path, cfg)
+        statistics_path = directory / STATISTICS_FILE
+        stats = load_tensors(statistics_path, "the nominal detail statistics", framework="numpy")
+        n_features = len(SCALES) * len(DIRECTIONS)
+        for name in ("mean", "std"):
+            if name not in stats:
+                raise fail(statistics_path, name, "is missing", RESTORE)
+            finite_array(statistics_path, name, stats[name], (n_features,), non_negative=name == "std")
+        if (stats["std"] <= 0).any():
+            raise fail(statistics_path, "std", "holds a zero standard deviation, which no shortfall can be measured in",
+                       RESTORE)
         known = {"format_version", "kind", "camera_key", "frame_hw", "roi", "scales", "directions", "threshold",
                  "threshold_info", "debounce"}
-        return cls(stats["mean"], stats["std"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
-                   roi=cfg.get("roi"), threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
-                   debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"],
-                   extra={k: v for k, v in cfg.items() if k not in known})
+        with naming(config_path):
+            return cls(stats["mean"], stats["std"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
+                       roi=cfg.get("roi"), threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
+                       debounce_n=n, debounce_m=m, extra={k: v for k, v in cfg.items() if k not in known})

@@ -30,7 +30,7 @@ def make_motion_detector(nominal_episodes, **kwargs) -> MotionDetector:
     det = MotionDetector(
         build_backbone("resnet18", "random", feature_layer="layer2"),
         MemoryBank.from_raw_features(torch.zeros(2, feature_dim("resnet18", "layer2"))), lag=LAG,
-        arch="resnet18", camera_key=SCENE, frame_hw=(128, 128), image_size=64, **kwargs)
+        arch="resnet18", camera_key=SCENE, frame_hw=(128, 128), image_size=64, threshold=1.0, **kwargs)
     frames = np.concatenate(nominal_episodes)
     ep = np.repeat(np.arange(len(nominal_episodes)), [len(e) for e in nominal_episodes])
     frame_index = np.concatenate([np.arange(len(e)) for e in nominal_episodes])
@@ -162,7 +162,7 @@ def make_state_conditioned(nominal, motion_states, weight=8.0) -> MotionDetector
         build_backbone("resnet18", "random", feature_layer="layer2"),
         MemoryBank.from_raw_features(torch.zeros(2, feature_dim("resnet18", "layer2") + n_state)), lag=LAG,
         state_key=STATE, state_indices=STATE_INDICES, arch="resnet18", camera_key=SCENE, frame_hw=(128, 128),
-        image_size=64)
+        image_size=64, threshold=1.0)  # a finite one: a member loaded alone is judged by its own threshold
     frames, states = np.concatenate(nominal), np.concatenate(motion_states)
     ep = np.repeat(np.arange(len(nominal)), [len(e) for e in nominal])
     frame_index = np.concatenate([np.arange(len(e)) for e in nominal])

@@ -59,6 +59,7 @@ def test_a_sharpness_member_joins_a_multi_camera_detector_and_round_trips(sharpn
     per_member = multi.score_views(views)
     np.testing.assert_allclose(per_member[name], sharpness.score(views[WRIST]) / 2.0, rtol=1e-6)
     sharpness.threshold_info = {"candidates": {"conformal": {"value": 1.5, "method": "conformal"}}}
+    sharpness.threshold = 2.5  # finite: loaded alone, a member is judged by its own threshold
     multi.save_pretrained(tmp_path / "det")
     loaded = load_detector(tmp_path / "det")
     np.testing.assert_array_equal(loaded.score(views), multi.score(views))
