@@ -9,9 +9,12 @@ GIL (docs/decisions/0005-detector-worker-process.md; `eval/bench_layer_overhead.
 side by side).
 
 `DetectorProcess` is a drop-in `AnomalyScorer`: the layer calls it as it calls the detector itself. An
-error the detector raises in the worker is raised again in the caller, so the layer holds still as for
-any detector error; so it does when the worker died or does not answer within `timeout_s`, after which
-every call fails (`DetectorProcessError`).
+error the detector raises in the worker is raised again in the caller (an artifact the loader rejects
+as the same `ArtifactError`, naming the file), so the layer holds still as for any detector error; so it
+does when the worker died or does not answer within `timeout_s`, after which every call fails
+(`DetectorProcessError`). With `call_timeout_s`, a frame's call that takes longer raises
+`DetectorTimeout` at that deadline instead, and the worker is kept: the layer holds for that frame and
+judges the next one once the worker has caught up.
 """
 
 import builtins
@@ -31,12 +34,24 @@ from pathlib import Path
 
 import numpy as np
 
+from safety_layer.detector.artifact import ArtifactError
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.scorer import AnomalyScorer, CalibratedScorer
 
 
 class DetectorProcessError(RuntimeError):
     """The worker raised, died or did not answer; the message says which."""
+
+
+class DetectorTimeout(DetectorProcessError):
+    """A call ran past its `call_timeout_s`. The worker is kept: the next call first waits (within its own
+    deadline) for the late answer, which it discards, and raises this again while the worker is still busy."""
+
+
+# Exceptions of this package a worker's error is raised again as, beside the built-in ones.
+_ERROR_TYPES = {cls.__name__: cls for cls in (ArtifactError,)}
+# The calls of a control step, bounded by `call_timeout_s`; the others by `timeout_s`.
+_FRAME_CALLS = ("score_views", "observe")
 
 
 # Each message on a pipe: its length, then its pickle. Both ends are this module, parent and its own child.
@@ -71,22 +86,27 @@ def _send(fd: int, message, deadline: float | None = None) -> None:
             continue
 
 
-def _read_exactly(fd: int, n: int, deadline: float | None) -> bytes:
-    chunks = []
-    while n:
-        _wait(fd, False, deadline)
-        chunk = os.read(fd, min(n, 1 << 20))
-        if not chunk:
-            raise EOFError
-        chunks.append(chunk)
-        n -= len(chunk)
-    return b"".join(chunks)
+class _Reader:
+    """Reads messages off a pipe. Bytes of a message a deadline cut short are kept for the next read, so a
+    late answer is still read whole and the messages after it stay in step."""
 
+    def __init__(self, fd: int):
+        self.fd, self.buffer = fd, bytearray()
 
-def _receive(fd: int, deadline: float | None = None):
-    """Reads one message; EOFError when the other end closed, TimeoutError past the deadline."""
-    (length,) = _LENGTH.unpack(_read_exactly(fd, _LENGTH.size, deadline))
-    return pickle.loads(_read_exactly(fd, length, deadline))
+    def receive(self, deadline: float | None = None):
+        """One message; EOFError when the other end closed, TimeoutError past the deadline."""
+        while True:
+            if len(self.buffer) >= _LENGTH.size:
+                end = _LENGTH.size + _LENGTH.unpack_from(self.buffer)[0]
+                if len(self.buffer) >= end:
+                    message = pickle.loads(self.buffer[_LENGTH.size:end])
+                    del self.buffer[:end]
+                    return message
+            _wait(self.fd, False, deadline)
+            chunk = os.read(self.fd, 1 << 20)
+            if not chunk:
+                raise EOFError
+            self.buffer += chunk
 
 
 def _describe(detector: CalibratedScorer) -> dict:
@@ -122,10 +142,11 @@ def _serve(requests: int, replies: int, directory: str, threshold: str | float |
     except Exception as error:
         _send(replies, ("error", type(error).__name__, str(error), traceback.format_exc()))
         return
+    reader = _Reader(requests)
     with torch.inference_mode():
         while True:
             try:
-                method, args = _receive(requests)
+                method, args = reader.receive()
             except EOFError:  # the parent closed the pipe or exited
                 return
             try:
@@ -143,7 +164,7 @@ def _worker_error(kind: str, message: str, worker_traceback: str) -> Exception:
     """The worker's exception as the caller would have got it in-process: the same built-in type (a
     `FileNotFoundError` for a missing detector, a `ValueError` for a bad frame), else a
     `DetectorProcessError`; the worker's traceback is a note on it."""
-    cls = getattr(builtins, kind, None)
+    cls = _ERROR_TYPES.get(kind, getattr(builtins, kind, None))
     error = (cls(message) if isinstance(cls, type) and issubclass(cls, Exception)
              else DetectorProcessError(f"{kind} in the detector process: {message}"))
     error.add_note(f"raised in the detector process:\n{worker_traceback}")
@@ -164,16 +185,29 @@ class DetectorProcess(AnomalyScorer):
     (None: its default), scoring in a worker process. The worker starts loading at once, and the first
     use waits for it (a fresh interpreter imports torch in several seconds, which the caller can spend
     loading its policy). Call `close` when done (the worker also ends when this process does: its
-    requests pipe closes). `timeout_s` bounds every call, the load included."""
+    requests pipe closes).
+
+    `timeout_s` bounds the load and every call; past it the worker counts as hung: it is stopped, and this
+    and every later call raise `DetectorProcessError`. `call_timeout_s` (None: `timeout_s`) bounds a
+    control step's calls, `score_views` and `observe` (whose answer the next call reads), so the layer can
+    bound its wait by its budget: past it the call raises `DetectorTimeout` and the worker is kept. The
+    next call waits for the late answer within its own deadline and discards it (an error a late `observe`
+    answered with is raised, as below); while the worker is still busy it raises `DetectorTimeout` again
+    without sending anything, until `timeout_s` after the late call, when the worker counts as hung."""
 
     def __init__(self, directory: str | Path, threshold: str | float | None = None, *, timeout_s: float = 60.0,
-                 torch_threads: int = 1):
+                 call_timeout_s: float | None = None, torch_threads: int = 1):
         if not Path(directory).is_dir():  # the loader would say so too, after the worker's imports
             raise FileNotFoundError(f"no detector directory {directory}: train one with safety-train-detector")
+        for name, value in (("timeout_s", timeout_s), ("call_timeout_s", call_timeout_s)):
+            if value is not None and not (float(value) > 0 and float(value) != float("inf")):
+                raise ValueError(f"DetectorProcess {name} must be a finite number of seconds > 0, got {value!r}")
         self.directory, self.timeout_s = str(directory), float(timeout_s)
+        self.call_timeout_s = None if call_timeout_s is None else float(call_timeout_s)
         self._broken: str | None = None
         self._loaded: dict | None = None  # the worker's `_describe` of its detector, once it has answered
-        self._unread: str | None = None  # a call sent without waiting (`observe`), whose answer comes next
+        # Calls whose answer is still to be read, oldest first: (method, sent at, whether to discard it).
+        self._owed: list[tuple[str, float, bool]] = []
         # A fresh interpreter running this module, not multiprocessing's fork (the parent's torch threads and
         # GL contexts would come along) or spawn (which re-imports the caller's main script).
         request_read, request_write = os.pipe()
@@ -186,6 +220,7 @@ class DetectorProcess(AnomalyScorer):
         os.set_blocking(request_write, False)
         _widen(request_write)
         self._requests, self._replies = request_write, reply_read
+        self._reader = _Reader(reply_read)
 
     def _ready(self) -> dict:
         """The worker's description of its detector, waiting for its load if it has not answered yet."""
@@ -241,16 +276,10 @@ class DetectorProcess(AnomalyScorer):
         self._ready()  # the load's answer comes first on the pipe
         if self._broken is not None:
             raise DetectorProcessError(self._broken)
-        deadline = time.monotonic() + self.timeout_s
-        if self._unread is not None:
-            unread, self._unread = self._unread, None
-            try:
-                self._answer(unread, deadline)
-            except DetectorProcessError:
-                raise
-            except Exception as error:
-                raise DetectorProcessError(f"{unread} of the previous frame raised {type(error).__name__}: "
-                                           f"{error}") from error
+        sent = time.monotonic()
+        short = method in _FRAME_CALLS and self.call_timeout_s is not None
+        deadline = sent + (self.call_timeout_s if short else self.timeout_s)
+        self._catch_up(deadline)
         try:
             _send(self._requests, (method, args), deadline)
         except TimeoutError:
@@ -258,24 +287,61 @@ class DetectorProcess(AnomalyScorer):
         except OSError:
             self._fail(f"the detector process ({self.directory}) exited (code {self._process.poll()}) before {method}")
         if not wait:
-            self._unread = method
+            self._owed.append((method, sent, False))
             return None
-        result, description = self._answer(method, deadline)
+        if short:
+            try:
+                reply = self._reader.receive(deadline)
+            except TimeoutError:
+                self._owed.append((method, sent, True))
+                raise DetectorTimeout(f"the detector process ({self.directory}) did not answer {method} within "
+                                      f"its call deadline of {self.call_timeout_s:g} s; it goes on, and the next "
+                                      "call reads its late answer first") from None
+            except EOFError:
+                self._fail(self._exited(method))
+            result, description = self._result(method, reply)
+        else:
+            result, description = self._answer(method, deadline)
         if description is not None:
             self._loaded = description
         return result
 
+    def _catch_up(self, deadline: float) -> None:
+        """Reads the answers still owed (a late call's, discarded; an `observe`'s, whose error is raised)
+        before anything new is sent, so every answer is read in the order its call was made."""
+        while self._owed:
+            method, sent, discard = self._owed[0]
+            hung_at = sent + self.timeout_s
+            try:
+                reply = self._reader.receive(min(deadline, hung_at))
+            except TimeoutError:
+                if time.monotonic() >= hung_at:
+                    self._fail(self._no_answer(method), kill=True)
+                raise DetectorTimeout(f"the detector process ({self.directory}) is still busy with the {method} "
+                                      f"of {time.monotonic() - sent:.2f} s ago") from None
+            except EOFError:
+                self._fail(self._exited(method))
+            self._owed.pop(0)
+            if reply[0] != "ok" and not discard:
+                raise DetectorProcessError(f"{method} of the previous frame raised {reply[1]}: {reply[2]}")
+
     def _no_answer(self, method: str) -> str:
         return f"the detector process ({self.directory}) did not answer {method} within {self.timeout_s:g} s; it was stopped"
 
+    def _exited(self, method: str) -> str:
+        return f"the detector process ({self.directory}) exited (code {self._process.poll()}) during {method}"
+
     def _answer(self, method: str, deadline: float):
+        """The answer to `method` within `deadline`, past which the worker counts as hung."""
         try:
-            reply = _receive(self._replies, deadline)
+            reply = self._reader.receive(deadline)
         except TimeoutError:
             self._fail(self._no_answer(method), kill=True)
         except EOFError:
-            self._fail(f"the detector process ({self.directory}) exited (code {self._process.poll()}) "
-                       f"during {method}")
+            self._fail(self._exited(method))
+        return self._result(method, reply)
+
+    def _result(self, method: str, reply):
         if reply[0] == "ok":
             return reply[1]
         _, kind, message, worker_traceback = reply

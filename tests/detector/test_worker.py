@@ -2,6 +2,7 @@
 
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -12,9 +13,10 @@ from safety_layer import MultiCameraDetector, load_detector
 from safety_layer.detector.backbone import build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.motion import MotionDetector, lagged_differences
-from safety_layer.detector.worker import DetectorProcess, DetectorProcessError
+from safety_layer.detector.worker import DetectorProcess, DetectorProcessError, DetectorTimeout
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
+LOAD_TIMEOUT_S = 600.0  # a worker's imports took over 60 s on a loaded 2-core machine
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +40,7 @@ def saved_detector(synth_frames, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def worker(saved_detector):
-    with DetectorProcess(saved_detector) as process:
+    with DetectorProcess(saved_detector, timeout_s=LOAD_TIMEOUT_S) as process:
         yield process
 
 
@@ -97,7 +99,7 @@ def test_use_threshold_switches_the_operating_point_in_the_worker(worker):
 def test_a_directory_without_a_detector_fails_as_the_loader_does(tmp_path):
     with pytest.raises(FileNotFoundError, match="no detector directory"):
         DetectorProcess(tmp_path / "missing")
-    not_a_detector = DetectorProcess(tmp_path)  # a directory: the worker's loader judges it
+    not_a_detector = DetectorProcess(tmp_path, timeout_s=LOAD_TIMEOUT_S)  # a directory: the worker's loader judges it
     with pytest.raises(FileNotFoundError, match=f"{tmp_path} is not a detector directory"):
         not_a_detector.make_debouncer()
     with pytest.raises(DetectorProcessError, match="could not load"):
@@ -107,7 +109,7 @@ def test_a_directory_without_a_detector_fails_as_the_loader_does(tmp_path):
 def test_a_worker_that_died_or_hangs_fails_this_call_and_every_later_one(saved_detector, synth_frames):
     _, nominal, _ = synth_frames
     views = {WRIST: nominal[:1], SCENE: nominal[:1]}
-    died, hung = DetectorProcess(saved_detector), DetectorProcess(saved_detector)  # both load at once
+    died, hung = (DetectorProcess(saved_detector, timeout_s=LOAD_TIMEOUT_S) for _ in range(2))  # both load at once
     died.make_debouncer()  # loaded: it dies mid-episode
     died._process.kill()
     with pytest.raises(DetectorProcessError, match="exited"):
@@ -134,5 +136,45 @@ def test_the_worker_imports_the_package_the_parent_did_from_any_working_director
     (tmp_path / "safety_layer" / "__init__.py").write_text("raise ImportError('the wrong safety_layer')\n")
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("PYTHONPATH", raising=False)
-    with DetectorProcess(saved_detector) as process:
+    with DetectorProcess(saved_detector, timeout_s=LOAD_TIMEOUT_S) as process:
         assert np.isfinite(process.score_views({WRIST: nominal[:1], SCENE: nominal[:1]})[WRIST]).all()
+
+
+def test_a_call_past_its_deadline_raises_detector_timeout_and_the_worker_catches_up(saved_detector, synth_frames):
+    """`call_timeout_s` bounds a frame's call, not the load; the late answer is read and discarded by the next
+    call, which scores its own frame, and a worker late past `timeout_s` counts as hung."""
+    _, nominal, occluded = synth_frames
+    with DetectorProcess(saved_detector, timeout_s=LOAD_TIMEOUT_S, call_timeout_s=0.2) as process:
+        process.reset()  # loaded within the long timeout, although the load takes far more than 0.2 s
+        views = {WRIST: occluded[:1], SCENE: nominal[:1]}
+        expected = process.score_views(views)
+        os.kill(process._process.pid, signal.SIGSTOP)
+        try:
+            with pytest.raises(DetectorTimeout, match="did not answer score_views within its call deadline of 0.2 s"):
+                process.score_views({WRIST: nominal[:1], SCENE: nominal[:1]})
+            with pytest.raises(DetectorTimeout, match="still busy with the score_views"):
+                process.score_views(views)  # nothing sent: the worker still owes the last answer
+        finally:
+            os.kill(process._process.pid, signal.SIGCONT)
+        process.reset()  # a new episode, so the temporal member's history is what `expected` had
+        again = process.score_views(views)
+        assert again.keys() == expected.keys()
+        for name in expected:
+            np.testing.assert_allclose(again[name], expected[name], rtol=1e-6)
+
+        process.timeout_s = 0.5
+        os.kill(process._process.pid, signal.SIGSTOP)
+        with pytest.raises(DetectorTimeout):
+            process.score_views(views)
+        time.sleep(0.6)  # the next call comes past `timeout_s` after the late one
+        with pytest.raises(DetectorProcessError, match="did not answer score_views within 0.5 s; it was stopped") as hung:
+            process.score_views(views)
+        assert not isinstance(hung.value, DetectorTimeout) and process._process.poll() is not None
+        with pytest.raises(DetectorProcessError, match="did not answer"):
+            process.score_views(views)
+
+
+def test_deadlines_must_be_positive_and_finite(saved_detector):
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="call_timeout_s must be a finite number of seconds > 0"):
+            DetectorProcess(saved_detector, call_timeout_s=bad)
