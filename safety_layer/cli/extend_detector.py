@@ -20,7 +20,7 @@ from pathlib import Path
 import draccus
 import numpy as np
 
-from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames
+from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames, require_local_dataset
 from safety_layer.detector.detector import AnomalyDetector, DetectorMember
 from safety_layer.detector.extend import (
     FRAME_SELECTIONS,
@@ -94,14 +94,26 @@ def _false_alarms(det: CalibratedScorer, frames: dict[str, FrameSet]) -> dict:
             "n_episodes": rollouts["n_nominal_rollouts"], "episode_alarm_rate": 1.0 - rollouts["tnr"]}
 
 
-def extend_detector(cfg: ExtendDetectorConfig) -> dict:
-    """Writes the extended detector to `cfg.output_dir`; returns what was added and the checks."""
+def check_inputs(cfg: ExtendDetectorConfig) -> None:
+    """What can be checked before anything is loaded; each error names its flag."""
     if cfg.detector.path is None:
         raise ValueError("give the detector to extend: --detector.path=DIR (written by safety-train-detector)")
     if not (cfg.dataset.repo_id or cfg.dataset.root):
         raise ValueError("give the labelled frames to add: --dataset.repo_id=local/NAME --dataset.root=DIR")
     if cfg.frames not in FRAME_SELECTIONS:
         raise ValueError(f"--frames={cfg.frames}: choose one of {FRAME_SELECTIONS}")
+    for flag, spec in (("dataset", cfg.dataset), ("check", cfg.check), ("test", cfg.test)):
+        if spec.repo_id or spec.root:
+            require_local_dataset(spec.root, f"--{flag}.root")
+    for flag, path in (("detector.path", cfg.detector.path), ("compare_with", cfg.compare_with)):
+        if path is not None and not Path(path).is_dir():
+            raise FileNotFoundError(f"--{flag}={path}: no such detector directory (write one with "
+                                    "safety-train-detector)")
+
+
+def extend_detector(cfg: ExtendDetectorConfig) -> dict:
+    """Writes the extended detector to `cfg.output_dir`; returns what was added and the checks."""
+    check_inputs(cfg)
     old, new = load_detector(cfg.compare_with or cfg.detector.path), load_detector(cfg.detector.path)
     saved_operating_point = new.threshold, new.threshold_info  # the artifact keeps its default
     for det in (old, new):
@@ -145,6 +157,10 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
 @draccus.wrap()
 def main(cfg: ExtendDetectorConfig) -> None:
     logging.basicConfig(level=logging.INFO)
+    try:
+        check_inputs(cfg)  # a bad flag fails in a line, before the detector and the frames are loaded
+    except (ValueError, FileNotFoundError) as err:
+        raise SystemExit(f"safety-extend-detector: {err}") from None
     info = extend_detector(cfg)
     print(json.dumps(info, indent=2, default=float))
     print(f"extended detector written to {cfg.output_dir}")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import draccus
 
-from safety_layer.detector.train import save_training, train
+from safety_layer.detector.train import check_inputs, save_training, train
 from safety_layer.detector.train_config import TrainDetectorConfig
 
 
@@ -22,6 +22,10 @@ def run(cfg: TrainDetectorConfig) -> Path:
 
 @draccus.wrap()
 def main(cfg: TrainDetectorConfig) -> None:
+    try:
+        check_inputs(cfg)  # a bad flag fails in a line, before any dataset is decoded
+    except (ValueError, FileNotFoundError) as err:
+        raise SystemExit(f"safety-train-detector: {err}") from None
     out = run(cfg)
     print((out / "report.md").read_text())
     print(f"detector written to {out}")

@@ -104,6 +104,22 @@ def _column(table, name: str) -> np.ndarray:
     return np.asarray([v[0] if isinstance(v, list) else v for v in values])
 
 
+def require_local_dataset(root: str | Path | None, what: str = "the dataset root") -> Path:
+    """`root` as the directory of a local LeRobotDataset, or a clear error naming `what` (the flag). Without
+    it LeRobot would look the repo id up on the Hugging Face Hub, and nothing is ever downloaded here."""
+    if root is None or str(root) == "":
+        raise ValueError(f"give {what}=DIR, the directory of a recorded LeRobotDataset: datasets are read from "
+                         "local directories only, never downloaded")
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"{what}={root}: no such directory; record the dataset (e.g. with bowl-record) or "
+                                "give the directory it was recorded to")
+    if not (root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"{what}={root} is not a LeRobotDataset (no meta/info.json): give the dataset's "
+                                "root directory, the one holding meta/, data/ and videos/")
+    return root
+
+
 def load_frames(
     repo_id: str, root: str | Path | None, camera_key: str, episodes: list[int] | None = None,
     video_backend: str = "pyav", progress: bool = True, state_key: str = STATE_KEY,
@@ -113,6 +129,7 @@ def load_frames(
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
     from lerobot.datasets.video_utils import decode_video_frames
 
+    root = require_local_dataset(root)
     meta = LeRobotDatasetMetadata(repo_id, root=root)
     if camera_key not in meta.features:
         raise KeyError(

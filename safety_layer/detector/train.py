@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames
+from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames, require_local_dataset
 from safety_layer.detector.detector import DetectorMember
 from safety_layer.detector.multi import (
     COMBINATIONS,
@@ -27,7 +27,7 @@ from safety_layer.detector.multi import (
 from safety_layer.detector.preprocess import validate_roi
 from safety_layer.detector.report import TrainingReport, write_report
 from safety_layer.detector.splits import EpisodeSplits, SplitFrames, TrainingFrames, split_datasets
-from safety_layer.detector.train_config import DatasetSpec, TrainDetectorConfig
+from safety_layer.detector.train_config import DatasetSpec, TrainDetectorConfig, check_ranges
 from safety_layer.detector.train_ensemble import train_ensemble
 from safety_layer.detector.train_frame import TrainedMember, train_frame_member
 from safety_layer.detector.train_motion import train_motion_member
@@ -99,9 +99,20 @@ def load_training_frames(cfg: TrainDetectorConfig, camera_key: str) -> TrainingF
                           _load_rollouts(cfg, camera_key, nominal))
 
 
+def check_inputs(cfg: TrainDetectorConfig) -> None:
+    """What can be checked before anything is loaded: every count, rate and choice in range, and every
+    dataset given a local directory; each error names its flag."""
+    check_ranges(cfg)
+    _check_dataset(cfg)
+
+
 def _check_dataset(cfg: TrainDetectorConfig) -> None:
+    """The nominal dataset, and every other one given, is a local dataset directory (never a Hub lookup)."""
     if not _given(cfg.dataset):
         raise ValueError("give the nominal dataset: --dataset.repo_id=local/NAME --dataset.root=DIR")
+    for flag, spec in (("dataset", cfg.dataset), ("val", cfg.val), ("test", cfg.test), ("rollouts", cfg.rollouts)):
+        if _given(spec):
+            require_local_dataset(spec.root, f"--{flag}.root")
 
 
 def _check_camera_options(cfg: TrainDetectorConfig) -> None:
@@ -178,7 +189,7 @@ def _train_camera(cfg: TrainDetectorConfig, camera_key: str, device: torch.devic
 
 def train_detector(cfg: TrainDetectorConfig) -> TrainedDetector:
     """One frame member on `cfg.camera_key`."""
-    _check_dataset(cfg)
+    check_inputs(cfg)
     _check_camera_options(cfg)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
@@ -212,7 +223,7 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> TrainedDetector:
     sharpness members `cfg` names, and their combination."""
     keys = list(dict.fromkeys(cfg.camera_keys or []))
     _check_multi_camera(cfg, keys)
-    _check_dataset(cfg)
+    check_inputs(cfg)
     _check_camera_options(cfg)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)

@@ -1,8 +1,17 @@
-"""The configuration of `safety-train-detector`: the datasets, the members' recipes and the threshold's."""
+"""The configuration of `safety-train-detector`: the datasets, the members' recipes and the threshold's.
 
+`check_ranges` checks the counts, rates and choices before any dataset is read, each error naming its
+flag (the CLI runs it on the parsed configuration).
+"""
+
+import math
 from dataclasses import dataclass, field
 
+from safety_layer.detector.backbone import FEATURE_DIMS, FEATURE_LAYERS, INITS
+from safety_layer.detector.bank import INDEX_TYPES
 from safety_layer.detector.dino import DinoConfig
+
+THRESHOLD_METHODS = ("auto", "conformal", "conformal_rollout", "start", "max_f1")
 
 
 @dataclass
@@ -132,3 +141,73 @@ class TrainDetectorConfig:
     num_threads: int | None = None
     batch_size: int = 64
     progress: bool = True
+
+
+def _count(minimum: int, optional: bool = False):
+    def ok(value) -> bool:
+        return (optional and value is None) or (isinstance(value, int) and not isinstance(value, bool)
+                                                 and value >= minimum)
+    return ok, f"an integer >= {minimum}" + (" (or null)" if optional else "")
+
+
+def _rate(optional: bool = False, zero: bool = False):
+    """A fraction in (0, 1), or [0, 1) with `zero`."""
+    def ok(value) -> bool:
+        if optional and value is None:
+            return True
+        return (isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+                and (value >= 0 if zero else value > 0) and value < 1)
+    return ok, ("a fraction in [0, 1)" if zero else "a fraction in (0, 1)") + (" (or null)" if optional else "")
+
+
+def _positive():
+    return (lambda value: isinstance(value, int | float) and math.isfinite(value) and value > 0), "a number > 0"
+
+
+def _probability():
+    return (lambda value: isinstance(value, int | float) and 0 <= value <= 1), "a probability in [0, 1]"
+
+
+def _one_of(choices):
+    return (lambda value: value in choices), f"one of {list(choices)}"
+
+
+def check_ranges(cfg: "TrainDetectorConfig") -> None:
+    """Every count, rate and choice of `cfg` in range, or a ValueError naming its flag."""
+    b, d, k, t, mo = cfg.backbone, cfg.dino, cfg.bank, cfg.threshold, cfg.motion
+    rules = {
+        "batch_size": (cfg.batch_size, _count(1)), "num_threads": (cfg.num_threads, _count(1, optional=True)),
+        "backbone.arch": (b.arch, _one_of(sorted(FEATURE_DIMS))), "backbone.init": (b.init, _one_of(INITS)),
+        "backbone.feature_layer": (b.feature_layer, _one_of(FEATURE_LAYERS)),
+        "backbone.image_size": (b.image_size, _count(1)),
+        "dino.epochs": (d.epochs, _count(1)), "dino.batch_size": (d.batch_size, _count(1)),
+        "dino.lr": (d.lr, _positive()), "dino.n_local_views": (d.n_local_views, _count(0)),
+        "dino.max_frames": (d.max_frames, _count(1, optional=True)), "dino.num_workers": (d.num_workers, _count(0)),
+        "dino.solarization_prob": (d.solarization_prob, _probability()), "dino.cj_prob": (d.cj_prob, _probability()),
+        "dino.random_gray_scale": (d.random_gray_scale, _probability()),
+        **{f"dino.gaussian_blur[{i}]": (p, _probability()) for i, p in enumerate(d.gaussian_blur)},
+        "bank.index": (k.index, _one_of(INDEX_TYPES)), "bank.k": (k.k, _count(1)),
+        "bank.frame_stride": (k.frame_stride, _count(1)), "bank.coreset_size": (k.coreset_size, _count(1, True)),
+        "bank.ivf_nlist": (k.ivf_nlist, _count(1, optional=True)), "bank.ivf_nprobe": (k.ivf_nprobe, _count(1)),
+        "bank.hnsw_m": (k.hnsw_m, _count(1)),
+        "threshold.method": (t.method, _one_of(THRESHOLD_METHODS)),
+        "threshold.false_alarm_rate": (t.false_alarm_rate, _rate()),
+        "threshold.rollout_false_alarm_rate": (t.rollout_false_alarm_rate, _rate(optional=True)),
+        "threshold.start_false_alarm_rate": (t.start_false_alarm_rate, _rate(optional=True)),
+        "threshold.calibration_fraction": (t.calibration_fraction, _rate(zero=True)),
+        "threshold.val_fit_fraction": (t.val_fit_fraction, _rate()),
+        "threshold.debounce_n": (t.debounce_n, _count(1)), "threshold.debounce_m": (t.debounce_m, _count(1)),
+        "motion.lag": (mo.lag, _count(1)), "motion.state_weight": (mo.state_weight, _positive()),
+        **{f"motion.state_indices[{i}]": (index, _count(0)) for i, index in enumerate(mo.state_indices)},
+        "sharpness.false_alarm_rate": (cfg.sharpness.false_alarm_rate, _rate()),
+        **{f"{name}.episodes[{i}]": (episode, _count(0))
+           for name, spec in (("dataset", cfg.dataset), ("val", cfg.val), ("test", cfg.test),
+                              ("rollouts", cfg.rollouts))
+           for i, episode in enumerate(spec.episodes or [])},
+    }
+    for flag, (value, (ok, rule)) in rules.items():
+        if not ok(value):
+            raise ValueError(f"--{flag}={value!r}: must be {rule}")
+    if t.debounce_n > t.debounce_m:
+        raise ValueError(f"--threshold.debounce_n={t.debounce_n} > --threshold.debounce_m={t.debounce_m}: an alarm "
+                         "needs n of the last m frames, so n must be <= m")

@@ -16,7 +16,7 @@ from safety_layer.detector.motion import MotionDetector, lagged_states
 from safety_layer.detector.sharpness import SharpnessDetector
 from safety_layer.detector.threshold import conformal_threshold
 from safety_layer.detector.train import train_detector, train_multi_camera
-from safety_layer.detector.train_config import TrainDetectorConfig
+from safety_layer.detector.train_config import DatasetSpec, TrainDetectorConfig, check_ranges
 
 CAM = "observation.images.wrist"
 
@@ -70,6 +70,56 @@ def test_empty_dataset_fails_clearly(tmp_path):
 def test_training_without_a_nominal_dataset_fails_clearly():
     with pytest.raises(ValueError, match="--dataset.root"):
         train_detector(TrainDetectorConfig())
+
+
+@pytest.mark.parametrize("flag", ["dataset", "val", "test", "rollouts"])
+def test_a_missing_local_dataset_root_names_the_flag_and_the_path_and_looks_nothing_up(flag, synth_video_datasets,
+                                                                                       tmp_path):
+    nominal, _ = synth_video_datasets
+    cfg = TrainDetectorConfig(dataset=DatasetSpec(repo_id="local/nominal", root=str(nominal)))
+    missing = tmp_path / "not_recorded"
+    setattr(cfg, flag, DatasetSpec(repo_id="local/not_recorded", root=str(missing)))
+    with pytest.raises(FileNotFoundError, match=f"--{flag}.root={missing}: no such directory"):
+        train_detector(cfg)
+    setattr(cfg, flag, DatasetSpec(repo_id="local/not_recorded"))  # a repo id alone would be a Hub download
+    with pytest.raises(ValueError, match=f"give --{flag}.root=DIR.*never downloaded"):
+        train_detector(cfg)
+    missing.mkdir()
+    setattr(cfg, flag, DatasetSpec(root=str(missing)))
+    with pytest.raises(FileNotFoundError, match=r"is not a LeRobotDataset \(no meta/info.json\)"):
+        train_detector(cfg)
+    with pytest.raises(ValueError, match="never downloaded"):
+        load_frames("local/nominal", None, CAM, progress=False)
+
+
+@pytest.mark.parametrize("arg, message", [
+    ("--dino.epochs=0", "--dino.epochs=0: must be an integer >= 1"),
+    ("--batch_size=-1", "--batch_size=-1: must be an integer >= 1"),
+    ("--bank.k=0", "--bank.k=0: must be an integer >= 1"),
+    ("--threshold.false_alarm_rate=1.5", "--threshold.false_alarm_rate=1.5: must be a fraction in (0, 1)"),
+    ("--threshold.val_fit_fraction=0", "--threshold.val_fit_fraction=0.0: must be a fraction in (0, 1)"),
+    ("--threshold.calibration_fraction=1", "--threshold.calibration_fraction=1.0: must be a fraction in [0, 1)"),
+    ("--threshold.start_false_alarm_rate=nan", "--threshold.start_false_alarm_rate=nan"),
+    ("--threshold.debounce_n=4", "--threshold.debounce_n=4 > --threshold.debounce_m=3"),
+    ("--threshold.method=best", "--threshold.method='best': must be one of"),
+    ("--motion.lag=0", "--motion.lag=0: must be an integer >= 1"),
+    ("--dataset.episodes=[0,-2]", "--dataset.episodes[1]=-2: must be an integer >= 0"),
+])
+def test_counts_and_ranges_are_checked_before_any_dataset_is_read_naming_the_flag(arg, message):
+    from safety_layer.cli.train_detector import main
+
+    cfg = draccus.parse(TrainDetectorConfig, config_path="safety_layer/configs/detector/cpu-small.yaml", args=[arg])
+    with pytest.raises(SystemExit) as exited:  # the nominal dataset is not even given: the flag fails first
+        main(cfg)
+    assert message in str(exited.value) and str(exited.value).startswith("safety-train-detector: ")
+    with pytest.raises(ValueError, match="must be|n must be <= m"):
+        check_ranges(cfg)
+
+
+def test_the_presets_are_in_range():
+    for preset in ("cpu-small", "cpu-small-bowl", "paper"):
+        check_ranges(draccus.parse(TrainDetectorConfig, config_path=f"safety_layer/configs/detector/{preset}.yaml",
+                                   args=[]))
 
 
 def test_presets_parse_with_draccus():

@@ -127,12 +127,25 @@ def test_the_command_extends_every_member_and_reports_the_checks_with_both_banks
     assert written["check"]["new"]["frame_false_alarm_rate"] <= written["check"]["old"]["frame_false_alarm_rate"]
 
 
-def test_the_command_names_what_is_missing(tmp_path):
+def test_the_command_names_what_is_missing(synth_video_datasets, tmp_path):
     with pytest.raises(ValueError, match="--detector.path=DIR"):
         extend_detector(ExtendDetectorConfig())
     cfg = ExtendDetectorConfig(output_dir=str(tmp_path))
     cfg.detector.path = str(tmp_path)
     with pytest.raises(ValueError, match="--dataset.repo_id=local/NAME"):
+        extend_detector(cfg)
+    nominal, _ = synth_video_datasets
+    for flag in ("dataset", "check", "test"):
+        spec = ExtendDetectorConfig(output_dir=str(tmp_path), dataset=DatasetSpec(root=str(nominal)))
+        spec.detector.path = str(tmp_path)
+        setattr(spec, flag, DatasetSpec(repo_id="local/gone", root=str(tmp_path / "gone")))
+        with pytest.raises(FileNotFoundError, match=f"--{flag}.root={tmp_path / 'gone'}: no such directory"):
+            extend_detector(spec)
+    cfg.dataset = DatasetSpec(repo_id="local/x")
+    with pytest.raises(ValueError, match="give --dataset.root=DIR"):
+        extend_detector(cfg)
+    cfg.dataset, cfg.detector.path = DatasetSpec(root=str(nominal)), str(tmp_path / "no_detector")
+    with pytest.raises(FileNotFoundError, match="--detector.path=.*no_detector: no such detector directory"):
         extend_detector(cfg)
 
 
