@@ -50,7 +50,9 @@ def load_safety_artifacts(cfg: SafetyEvalPipelineConfig, layer_cfg: SafetyLayerC
         if cfg.detector.path is None:
             raise ValueError("--safety=true needs --detector.path=DIR (train one with safety-train-detector)")
         if cfg.detector.process:
-            detector = DetectorProcess(cfg.detector.path, cfg.detector.threshold)
+            # Its calls end at the layer's budget, so a late score is drained rather than waited for.
+            detector = DetectorProcess(cfg.detector.path, cfg.detector.threshold,
+                                       call_timeout_s=layer_cfg.detector_budget_periods / layer_cfg.layout.fps)
         else:
             detector = load_detector(cfg.detector.path)
             if cfg.detector.threshold is not None:
@@ -79,7 +81,11 @@ def eval_safety(cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = 
     layer_cfg = layer_config(cfg)
     owns_detector = detector is None
     detector, success_model = load_safety_artifacts(cfg, layer_cfg, detector)
-    if success_model is not None:  # before the env and policy are built (minutes), not at ER3's first use
+    # Every artifact is validated before the env and policy are built, not at its first use: a worker
+    # process's detector answers its first question only once it has loaded (and checked) the artifact.
+    if detector is not None:
+        detector.threshold  # noqa: B018 - raises the loader's ArtifactError, naming the file and field
+    if success_model is not None:
         layout = layer_cfg.layout
         success_model.check_fits(layout.ee_pos_state_indices, layout.workspace_low, layout.workspace_high)
     envs = make_env(cfg.env, n_envs=1, use_async_envs=False, trust_remote_code=cfg.trust_remote_code)

@@ -365,3 +365,23 @@ def test_policy_path_that_holds_no_saved_policy_fails_with_the_fix(tmp_path):
         check_policy_path([f"--policy.path={tmp_path / 'missing'}"])
     with pytest.raises(SystemExit, match="no such directory"):
         check_policy_path(["--policy.path=./missing/run"])
+
+
+@pytest.mark.parametrize("process", [True, False])
+def test_a_bad_detector_artifact_fails_before_the_env_and_policy_are_built(monkeypatch, tmp_path, process):
+    """A NaN threshold in config.json is refused naming the file and field, and nothing is built first."""
+    from safety_layer.detector.artifact import ArtifactError
+    from safety_layer.evaluation import runner
+
+    det = reach_detector("wrist", reach_frames("wrist", 4))
+    det.threshold = 1.0
+    det.save_pretrained(tmp_path / "det")
+    config = tmp_path / "det" / "config.json"
+    config.write_text(config.read_text().replace('"threshold": 1.0', '"threshold": NaN'))
+    built = []
+    monkeypatch.setattr(runner, "make_env", lambda *a, **k: built.append("env"))
+    monkeypatch.setattr(runner, "make_policy", lambda *a, **k: built.append("policy"))
+    with pytest.raises(ArtifactError, match=r"config\.json.*threshold"):
+        run_cli(monkeypatch, tmp_path, "--safety=true", f"--detector.path={tmp_path / 'det'}",
+                f"--detector.process={str(process).lower()}")
+    assert built == []
