@@ -9,6 +9,7 @@ from detector_kit import make_detector
 from safety_layer import MultiCameraDetector, load_detector
 from safety_layer.detector.backbone import build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
+from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.detector import DetectorMember
 from safety_layer.detector.motion import MotionDetector, lagged_differences
 from safety_layer.detector.scorer import AnomalyScorer
@@ -102,7 +103,7 @@ def test_an_implementation_missing_a_method_cannot_be_built():
             return {}
 
         def make_debouncer(self):
-            raise NotImplementedError
+            return NofMDebounce(1, 1)
 
         def reset(self):
             pass
