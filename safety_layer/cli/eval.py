@@ -2,11 +2,13 @@
 
     uv run safety-eval --policy.path=CKPT --env.type=bowl --eval.n_episodes=50 --seed=0 \
         --output_dir=OUT --safety=true --detector.path=DET --success_model.path=SM --anomalies=paper \
-        [--layer.preset=NAME_OR_PATH] [--layer.detection_stride=2] [--layer.recovery.er1_hold_s=2.5]
+        [--layer.preset=NAME_OR_PATH] [--layer.detection_stride=2] [--layer.recovery.er1_hold_s=2.5] \
+        [--workers=2]
 
 Same flags and conventions as lerobot-eval (plugins registered, `preprocess_observation`, env and
-policy processors), but episodes run one at a time so the layer can judge each frame before its
-action and Rerun gets one recording per episode. `--safety=false` runs the same loop with detection
+policy processors), but each process steps one env, so the layer can judge each frame before its
+action and Rerun gets one recording per episode. `--workers=N` runs N such processes at a time, with
+the same per-episode results as one. `--safety=false` runs the same loop with detection
 and recovery off (the gripper filter stays: it is part of executing the policy, as in the paper).
 `--layer.<field>=VALUE` sets any field of the layer preset (`SafetyLayerConfig`, dotted for nested
 ones). `--config_path` takes a YAML path or the name of a shipped eval recipe (bowl_nominal, ...).

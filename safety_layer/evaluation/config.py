@@ -56,6 +56,11 @@ class SafetyEvalPipelineConfig(EvalPipelineConfig):
     # seeds once, as lerobot-eval does: an episode that takes one more policy step then shifts every
     # later one's noise. Deterministic policies (ACT) give the same results either way.
     paired_episodes: bool = True
+    # Worker processes that run the episodes, each with its own env, policy, layer and detector, one torch
+    # thread each (clamped to the episode count). Results do not depend on it: episode i runs from seed
+    # --seed + i whichever worker runs it. 1 (the default) runs them in this process, which the layer's
+    # timing measurements assume (a quiet machine); a benchmark should use the number of cores.
+    workers: int = 1
     # Write OUT/videos/eval_episode_N.mp4 for the first max_videos episodes.
     videos: bool = False
     max_videos: int = 10

@@ -1,12 +1,31 @@
 """Episode and run metrics of safety-eval, computed from the layer's StepRecords and the env's labels."""
 
 from collections import Counter
+from dataclasses import dataclass
 
 import numpy as np
 
 from safety_layer.evaluation.stats import rate
 from safety_layer.recovery.ladder import RECOVERY_STAGES, Stage
 from safety_layer.step_record import AlarmSource, Release, StepRecord
+
+
+@dataclass
+class StageCounts:
+    """The recovery ladder's per-stage attempts and clears, over one episode or summed over a run's
+    episodes (which may have run on several worker processes' ladders)."""
+
+    attempts: dict[Stage, int]
+    cleared: dict[Stage, int]
+
+    @classmethod
+    def from_names(cls, attempts: dict[str, int], cleared: dict[str, int]) -> "StageCounts":
+        return cls({s: attempts[s.name] for s in RECOVERY_STAGES}, {s: cleared[s.name] for s in RECOVERY_STAGES})
+
+    @classmethod
+    def total(cls, counts: list["StageCounts"]) -> "StageCounts":
+        return cls({s: sum(c.attempts[s] for c in counts) for s in RECOVERY_STAGES},
+                   {s: sum(c.cleared[s] for c in counts) for s in RECOVERY_STAGES})
 
 
 def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[str], rewards: list[float],
@@ -62,8 +81,9 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
     }
 
 
-def safety_metrics(episodes: list[dict], ladder) -> dict:
-    """The run's safety metrics over its episodes' metrics; `ladder`'s counters span the run."""
+def safety_metrics(episodes: list[dict], ladder: StageCounts | None) -> dict:
+    """The run's safety metrics over its episodes' metrics; `ladder`: the ladder's counters over the run
+    (None: no ladder, detection off)."""
     nominal = [e for e in episodes if not e["gt_anomalous"]]
     anomalous = [e for e in episodes if e["gt_anomalous"]]
     delays = [e["detection_delay_steps"] for e in anomalous if e["detection_delay_steps"] is not None]
