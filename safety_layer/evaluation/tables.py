@@ -3,7 +3,7 @@
 from safety_layer.recovery.ladder import RECOVERY_STAGES, Stage
 
 STAGE_LABELS = {Stage.ER1: "Pausing (ER1)", Stage.ER2: "Perturbation (ER2)", Stage.ER3: "Sampling (ER3)",
-                Stage.GIVE_UP: "Giving up, holding still until clear"}
+                Stage.GIVE_UP: "Giving up, holding still"}
 
 
 def condition_name(info: dict) -> str:

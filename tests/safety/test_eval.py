@@ -81,7 +81,7 @@ def test_eval_with_safety_on_occluder_suite(monkeypatch, tmp_path):
     tables = (out / "tables.md").read_text()
     assert "| Execution in anomalous cases with detection and recovery | 100.0% |" in tables
     assert "| Pausing (ER1) | 2 | 2 | 2 |" in tables
-    assert "| Giving up, holding still until clear | 0 | 0 | 0 |" in tables and s["stage_attempts"]["GIVE_UP"] == 0
+    assert "| Giving up, holding still | 0 | 0 | 0 |" in tables and s["stage_attempts"]["GIVE_UP"] == 0
 
     rrds = sorted(out.glob("**/*.rrd"))
     assert [p.name for p in rrds] == ["episode_000.rrd", "episode_001.rrd"]
