@@ -20,6 +20,7 @@ from pathlib import Path
 import draccus
 import numpy as np
 
+from safety_layer.cli.input_errors import one_line_input_errors
 from safety_layer.detector.data import STATE_KEY, FrameSet, load_frames, require_local_dataset
 from safety_layer.detector.detector import AnomalyDetector, DetectorMember
 from safety_layer.detector.extend import (
@@ -155,7 +156,7 @@ def extend_detector(cfg: ExtendDetectorConfig) -> dict:
 
 
 @draccus.wrap()
-def main(cfg: ExtendDetectorConfig) -> None:
+def _main(cfg: ExtendDetectorConfig) -> None:
     logging.basicConfig(level=logging.INFO)
     try:
         check_inputs(cfg)  # a bad flag fails in a line, before the detector and the frames are loaded
@@ -164,6 +165,11 @@ def main(cfg: ExtendDetectorConfig) -> None:
     info = extend_detector(cfg)
     print(json.dumps(info, indent=2, default=float))
     print(f"extended detector written to {cfg.output_dir}")
+
+
+def main() -> None:
+    with one_line_input_errors("safety-extend-detector"):
+        _main()
 
 
 if __name__ == "__main__":

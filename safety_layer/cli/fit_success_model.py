@@ -15,6 +15,7 @@ from pathlib import Path
 
 import draccus
 
+from safety_layer.cli.input_errors import one_line_input_errors
 from safety_layer.configs import resolve_preset_path
 from safety_layer.recovery.success_model import SuccessModel
 
@@ -37,12 +38,19 @@ class FitSuccessModelConfig:
     success_key: str = "next.success"
 
 
-def fit(cfg: FitSuccessModelConfig) -> Path:
+def check_inputs(cfg: FitSuccessModelConfig) -> None:
+    """Raises ValueError naming the flag, before the dataset is read."""
     if cfg.dataset.root is None:
         raise ValueError("--dataset.root=PATH is required (a local LeRobotDataset)")
     if not cfg.ee_pos_state_indices:
         raise ValueError("--ee_pos_state_indices is required, e.g. '[0,1,2]', or pass "
                          "--config_path=fit_success_model_bowl")
+    if cfg.max_components < 1:
+        raise ValueError(f"--max_components={cfg.max_components}: the GMM needs at least 1 component")
+
+
+def fit(cfg: FitSuccessModelConfig) -> Path:
+    check_inputs(cfg)
     model = SuccessModel.from_dataset(cfg.dataset.repo_id, cfg.dataset.root, cfg.ee_pos_state_indices,
                                       max_components=cfg.max_components, seed=cfg.seed,
                                       state_key=cfg.state_key, success_key=cfg.success_key)
@@ -67,7 +75,13 @@ def parse_config(argv: list[str] | None = None) -> FitSuccessModelConfig:
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    fit(parse_config())
+    with one_line_input_errors("safety-fit-success-model"):
+        cfg = parse_config()
+    try:
+        check_inputs(cfg)
+    except ValueError as err:
+        raise SystemExit(f"safety-fit-success-model: error: {err}") from None
+    fit(cfg)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import draccus
 
+from safety_layer.cli.input_errors import one_line_input_errors
 from safety_layer.detector.train import check_inputs, save_training, train
 from safety_layer.detector.train_config import TrainDetectorConfig
 
@@ -21,7 +22,7 @@ def run(cfg: TrainDetectorConfig) -> Path:
 
 
 @draccus.wrap()
-def main(cfg: TrainDetectorConfig) -> None:
+def _main(cfg: TrainDetectorConfig) -> None:
     try:
         check_inputs(cfg)  # a bad flag fails in a line, before any dataset is decoded
     except (ValueError, FileNotFoundError) as err:
@@ -29,6 +30,11 @@ def main(cfg: TrainDetectorConfig) -> None:
     out = run(cfg)
     print((out / "report.md").read_text())
     print(f"detector written to {out}")
+
+
+def main() -> None:
+    with one_line_input_errors("safety-train-detector"):
+        _main()
 
 
 if __name__ == "__main__":
