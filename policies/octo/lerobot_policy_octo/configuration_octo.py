@@ -3,9 +3,18 @@
 from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
-from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
+from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig, OptimizerConfig
 
 EXECUTION_MODES = ("receding_horizon", "temporal_ensemble")
+
+
+@OptimizerConfig.register_subclass("octo_adamw")
+@dataclass
+class FusedAdamWConfig(AdamWConfig):
+    """LeRobot's AdamW with torch's fused kernel: on a CPU the default per-parameter loop took a third
+    of the optimizer step's time in Python (docs/decisions/0025-fast-training.md)."""
+
+    fused: bool = True
 
 
 @PreTrainedConfig.register_subclass("octo")
@@ -31,7 +40,13 @@ class OctoConfig(PreTrainedConfig):
         use_film: FiLM-condition every stem stage on the mean instruction embedding (Octo's
             ``use_film``, off by default there as here; the cpu-small preset turns it on).
         language_max_length: instruction tokens (MiniLM word pieces, padded).
+        num_threads: torch's intra-op threads, set when the policy is built; None leaves torch's
+            default. 1 on the 2-core machine: two OpenMP threads beside the data worker's video
+            decoding (and any other job) made each update several times slower
+            (docs/decisions/0025-fast-training.md).
         diffusion_steps: DDPM steps for training and sampling (cosine schedule, s=0.008).
+        diffusion_noise_samples: training only, the (step, noise) draws per readout in the loss; the
+            head is cheap beside the backbone, so several draws give a less noisy gradient per step.
         max_action: sampled (normalised) actions are clipped to +-max_action; with MIN_MAX
             normalisation the data lies in [-1, 1].
         history_dropout: training only, the probability that a sample's earlier history steps are
@@ -67,6 +82,7 @@ class OctoConfig(PreTrainedConfig):
     use_film: bool = False
 
     language_max_length: int = 16
+    num_threads: int | None = 1
 
     dim_model: int = 128
     n_layers: int = 3
@@ -75,6 +91,7 @@ class OctoConfig(PreTrainedConfig):
     dropout: float = 0.0
 
     diffusion_steps: int = 20
+    diffusion_noise_samples: int = 1
     head_time_dim: int = 32
     head_hidden_dim: int = 256
     head_num_blocks: int = 3
@@ -103,6 +120,10 @@ class OctoConfig(PreTrainedConfig):
             raise ValueError(
                 f"`n_action_steps` ({self.n_action_steps}) must be in [1, chunk_size={self.chunk_size}]."
             )
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"`num_threads` must be >= 1 or None (torch's default), got {self.num_threads}.")
+        if self.diffusion_noise_samples < 1:
+            raise ValueError(f"`diffusion_noise_samples` must be >= 1, got {self.diffusion_noise_samples}.")
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
         if not 0.0 <= self.augment_colour_swap <= 1.0:
@@ -136,8 +157,8 @@ class OctoConfig(PreTrainedConfig):
         if self.action_feature is None:
             raise ValueError("Octo needs an `action` output feature.")
 
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(
+    def get_optimizer_preset(self) -> FusedAdamWConfig:
+        return FusedAdamWConfig(
             lr=self.optimizer_lr,
             weight_decay=self.optimizer_weight_decay,
             grad_clip_norm=self.optimizer_grad_clip_norm,

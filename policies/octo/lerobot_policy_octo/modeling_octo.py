@@ -6,7 +6,6 @@ transformer mixes them; a diffusion head (epsilon prediction, cosine schedule, M
 each step's readout into a chunk of normalised actions.
 """
 
-import math
 from collections import deque
 
 import torch
@@ -15,7 +14,9 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
 from torch import Tensor, nn
 
+from .colour_swap import ColourSwap
 from .configuration_octo import OctoConfig
+from .diffusion_head import DiffusionActionHead
 from .text_encoder import FrozenMiniLMEncoder
 
 TASK, OBS, READOUT = 0, 1, 2
@@ -104,7 +105,14 @@ class SmallStem(nn.Module):
 
 
 class TransformerBlock(nn.Module):
-    """Pre-LayerNorm transformer block with an explicit boolean attention mask."""
+    """Pre-LayerNorm transformer block over two streams: the task tokens of each distinct instruction
+    and each sample's observation and readout tokens.
+
+    Task tokens attend only to task tokens (Octo's rules), so a batch's samples that share an
+    instruction share its task stream: it is computed once per distinct instruction and its keys and
+    values are gathered per sample (docs/decisions/0025-fast-training.md). The result equals one
+    masked pass over the concatenated sequence.
+    """
 
     def __init__(self, dim: int, n_heads: int, dim_feedforward: int, dropout: float):
         super().__init__()
@@ -118,173 +126,32 @@ class TransformerBlock(nn.Module):
             nn.Linear(dim, dim_feedforward), nn.GELU(), nn.Dropout(dropout), nn.Linear(dim_feedforward, dim)
         )
 
-    def forward(self, x: Tensor, allowed: Tensor) -> Tensor:
-        batch, length, dim = x.shape
-        q, k, v = self.qkv(self.norm_attn(x)).view(batch, length, 3, self.n_heads, -1).permute(2, 0, 3, 1, 4)
+    def _qkv(self, x: Tensor) -> Tensor:
+        """(N, S, D) -> (3, N, heads, S, D/heads)."""
+        return self.qkv(self.norm_attn(x)).view(*x.shape[:2], 3, self.n_heads, -1).permute(2, 0, 3, 1, 4)
+
+    def _attend(self, x: Tensor, q: Tensor, k: Tensor, v: Tensor, allowed: Tensor) -> Tensor:
         attended = F.scaled_dot_product_attention(
             q, k, v, attn_mask=allowed[:, None], dropout_p=self.dropout if self.training else 0.0
         )
-        x = x + self.out(attended.transpose(1, 2).reshape(batch, length, dim))
+        x = x + self.out(attended.transpose(1, 2).reshape(x.shape))
         return x + self.mlp(self.norm_mlp(x))
 
+    def forward(
+        self, task: Tensor, obs: Tensor, instruction: Tensor, task_allowed: Tensor, obs_allowed: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """task (U, L, D) per distinct instruction, obs (B, S, D); instruction (B,) indexes task.
 
-class FourierFeatures(nn.Module):
-    """Learnable Fourier features of the diffusion step (Octo's ``FourierFeatures(learnable=True)``)."""
-
-    def __init__(self, dim: int):
-        super().__init__()
-        self.kernel = nn.Parameter(torch.randn(dim // 2, 1) * 0.2)
-
-    def forward(self, t: Tensor) -> Tensor:
-        angles = 2 * math.pi * t[..., None] * self.kernel[:, 0]
-        return torch.cat([torch.cos(angles), torch.sin(angles)], dim=-1)
-
-
-class MLPResNet(nn.Module):
-    """Octo's MLPResNet: Dense -> residual blocks (LN, Dense x4, swish, Dense) -> swish -> Dense."""
-
-    def __init__(self, in_dim: int, hidden_dim: int, num_blocks: int, out_dim: int, dropout: float):
-        super().__init__()
-        self.inp = nn.Linear(in_dim, hidden_dim)
-        self.blocks = nn.ModuleList(
-            nn.Sequential(
-                nn.Dropout(dropout),
-                nn.LayerNorm(hidden_dim),
-                nn.Linear(hidden_dim, 4 * hidden_dim),
-                nn.SiLU(),
-                nn.Linear(4 * hidden_dim, hidden_dim),
-            )
-            for _ in range(num_blocks)
-        )
-        self.outp = nn.Linear(hidden_dim, out_dim)
-
-    def forward(self, x: Tensor) -> Tensor:
-        x = self.inp(x)
-        for block in self.blocks:
-            x = x + block(x)
-        return self.outp(F.silu(x))
-
-
-def cosine_beta_schedule(steps: int, s: float = 0.008) -> Tensor:
-    """Nichol & Dhariwal's cosine schedule, as in Octo's ``diffusion.py``."""
-    t = torch.linspace(0, steps, steps + 1, dtype=torch.float64) / steps
-    alphas_cumprod = torch.cos((t + s) / (1 + s) * math.pi / 2) ** 2
-    alphas_cumprod = alphas_cumprod / alphas_cumprod[0]
-    return (1 - alphas_cumprod[1:] / alphas_cumprod[:-1]).clamp(0, 0.999).float()
-
-
-class DiffusionActionHead(nn.Module):
-    """Octo's DiffusionActionHead: predicts the noise on a flattened action chunk from the readout."""
-
-    def __init__(self, config: OctoConfig, action_dim: int):
-        super().__init__()
-        self.steps = config.diffusion_steps
-        self.max_action = config.max_action
-        self.chunk_shape = (config.chunk_size, action_dim)
-        flat_dim = config.chunk_size * action_dim
-        self.time_features = FourierFeatures(config.head_time_dim)
-        self.time_encoder = nn.Sequential(
-            nn.Linear(config.head_time_dim, 2 * config.head_time_dim),
-            nn.SiLU(),
-            nn.Linear(2 * config.head_time_dim, config.head_time_dim),
-        )
-        self.score_net = MLPResNet(
-            config.head_time_dim + config.dim_model + flat_dim,
-            config.head_hidden_dim,
-            config.head_num_blocks,
-            flat_dim,
-            config.dropout,
-        )
-        betas = cosine_beta_schedule(self.steps)
-        alphas = 1 - betas
-        # Buffers, so the schedule follows the policy's device; not persistent: derived from config.
-        self.register_buffer("betas", betas, persistent=False)
-        self.register_buffer("alphas", alphas, persistent=False)
-        self.register_buffer("alpha_hats", torch.cumprod(alphas, dim=0), persistent=False)
-
-    def predict_noise(self, readout: Tensor, noisy_actions: Tensor, t: Tensor) -> Tensor:
-        """readout (..., D), noisy flat actions (..., chunk*A), integer steps t (...) -> noise (..., chunk*A)."""
-        time = self.time_encoder(self.time_features(t.float()))
-        return self.score_net(torch.cat([time, readout, noisy_actions], dim=-1))
-
-    def loss(self, readout: Tensor, actions: Tensor, mask: Tensor, reduction: str = "mean") -> Tensor:
-        """Masked epsilon-MSE; readout (B, W, D), actions (B, W, chunk, A), mask (B, W, chunk).
-
-        ``reduction="none"`` gives one loss per sample (B,), for LeRobot's sample weighting.
+        task_allowed (U, L, L) and obs_allowed (B, S, L + S) are True where a query may attend a key.
         """
-        x0 = actions.clamp(-self.max_action, self.max_action).flatten(-2)
-        t = torch.randint(0, self.steps, x0.shape[:-1], device=x0.device)
-        noise = torch.randn_like(x0)
-        alpha_hat = self.alpha_hats[t][..., None]
-        noisy = alpha_hat.sqrt() * x0 + (1 - alpha_hat).sqrt() * noise
-        error = (self.predict_noise(readout, noisy, t) - noise) ** 2
-        weights = mask[..., None].expand(*mask.shape, self.chunk_shape[1]).flatten(-2).float()
-        if reduction == "none":
-            return (error * weights).sum(dim=(1, 2)) / weights.sum(dim=(1, 2)).clamp(min=1.0)
-        return (error * weights).sum() / weights.sum().clamp(min=1.0)
-
-    def sample(self, readout: Tensor, noise: Tensor | None = None) -> Tensor:
-        """DDPM ancestral sampling with clipping; readout (B, D) -> normalised chunk (B, chunk, A)."""
-        flat_dim = self.chunk_shape[0] * self.chunk_shape[1]
-        x = (
-            noise.flatten(1)
-            if noise is not None
-            else torch.randn(readout.shape[0], flat_dim, device=readout.device)
+        q_task, k_task, v_task = self._qkv(task)
+        q_obs, k_obs, v_obs = self._qkv(obs)
+        keys = torch.cat([k_task[instruction], k_obs], dim=2)
+        values = torch.cat([v_task[instruction], v_obs], dim=2)
+        return (
+            self._attend(task, q_task, k_task, v_task, task_allowed),
+            self._attend(obs, q_obs, keys, values, obs_allowed),
         )
-        for step in reversed(range(self.steps)):
-            t = torch.full((readout.shape[0],), step, device=readout.device)
-            eps = self.predict_noise(readout, x, t)
-            x = (x - (1 - self.alphas[step]) / (1 - self.alpha_hats[step]).sqrt() * eps) / self.alphas[
-                step
-            ].sqrt()
-            if step > 0:
-                x = x + self.betas[step].sqrt() * torch.randn_like(x)
-            x = x.clamp(-self.max_action, self.max_action)
-        return x.view(-1, *self.chunk_shape)
-
-
-CHANNEL_PERMUTATIONS = [(0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)]  # all but the identity
-
-
-class ColourSwap:
-    """Training augmentation: permute the RGB channels of every camera and swap the colour words of the
-    instruction to match, so an object named by its colour is still the one the words name.
-
-    Without it a small dataset lets the policy recall the target from the scene layout it saw in
-    training, since each layout came with one instruction, and ignore the words. ``colour_words``
-    names the objects that are pure red, green and blue; the words must be single MiniLM word pieces.
-    """
-
-    def __init__(self, colour_words: tuple[str, str, str], probability: float):
-        from .text_encoder import load_minilm_tokenizer
-
-        tokenizer = load_minilm_tokenizer()
-        ids = [tokenizer.convert_tokens_to_ids(word) for word in colour_words]
-        if len(colour_words) != 3 or tokenizer.unk_token_id in ids:
-            raise ValueError(f"`colour_words` must be 3 single MiniLM word pieces for R, G, B, got {colour_words}.")
-        self.word_ids = torch.tensor(ids)
-        self.probability = probability
-
-    def __call__(self, images: list[Tensor], tokens: Tensor) -> tuple[list[Tensor], Tensor]:
-        """images: per camera (B, W, 3, H, W); tokens (B, L). One draw per sample, shared by its cameras."""
-        batch = tokens.shape[0]
-        swapped = torch.rand(batch) < self.probability
-        choice = torch.randint(len(CHANNEL_PERMUTATIONS), (batch,))
-        perms = torch.tensor([(0, 1, 2)] + CHANNEL_PERMUTATIONS)[torch.where(swapped, choice + 1, 0)]
-        # New channel c shows old channel perms[c]: what was pure colour perms[c] now looks like colour c.
-        images = [self._permute(x, perms.to(x.device)) for x in images]
-        # The word for old colour k becomes the word for the colour c it now shows: perms[c] == k.
-        new_colour = torch.argsort(perms, dim=1).to(tokens.device)
-        word_ids = self.word_ids.to(tokens.device)
-        new_tokens = tokens.clone()
-        for colour in range(3):
-            new_tokens = torch.where(tokens == word_ids[colour], word_ids[new_colour[:, colour]][:, None], new_tokens)
-        return images, new_tokens
-
-    @staticmethod
-    def _permute(x: Tensor, perms: Tensor) -> Tensor:
-        index = perms.view(perms.shape[0], *([1] * (x.dim() - 4)), 3, 1, 1).expand(*x.shape)
-        return torch.gather(x, x.dim() - 3, index)
 
 
 class OctoModel(nn.Module):
@@ -376,38 +243,47 @@ class OctoModel(nn.Module):
         camera_images = [self.resize(batch[key]) for key in cfg.camera_keys]
         if self.training and self.colour_swap is not None:
             camera_images, tokens = self.colour_swap(camera_images, tokens)
-        lang = self.text_encoder(tokens, lang_mask)
-        task_tokens = self.language_proj(lang) + self.task_pos
+        # A batch repeats a dozen instructions: the task stream runs once per distinct one (0025).
+        distinct, instruction = torch.unique(torch.where(lang_mask, tokens, -1), dim=0, return_inverse=True)
+        distinct_mask = distinct >= 0
+        distinct_tokens = distinct.clamp(min=0)
+        lang = self.text_encoder(distinct_tokens, distinct_mask)
+        task = self.language_proj(lang) + self.task_pos
         batch_size, window = step_valid.shape
         film_cond = None
         if cfg.use_film:
             # Octo conditions FiLM on the instruction's mean token embedding, one per image.
-            pooled = lang.sum(dim=1) / lang_mask.sum(dim=1, keepdim=True).clamp(min=1)
-            film_cond = pooled.repeat_interleave(window, dim=0)
+            pooled = lang.sum(dim=1) / distinct_mask.sum(dim=1, keepdim=True).clamp(min=1)
+            film_cond = pooled[instruction].repeat_interleave(window, dim=0)
 
         obs_groups = []
         for camera, (images, stem) in enumerate(zip(camera_images, self.stems, strict=True)):
             # Augment after resizing: 4x fewer pixels to warp, same effect on the tokens.
             if self.training and (cfg.augment_shift > 0 or cfg.augment_scale > 0 or cfg.augment_color > 0):
                 images = self.augment(images)
-            tokens = stem(images.flatten(0, 1) * 2 - 1, film_cond)
-            obs_groups.append(tokens.view(batch_size, window, -1, cfg.dim_model) + self.camera_pos[camera])
+            image_tokens = stem(images.flatten(0, 1) * 2 - 1, film_cond)
+            obs_groups.append(image_tokens.view(batch_size, window, -1, cfg.dim_model) + self.camera_pos[camera])
         if self.proprio_proj is not None:
             obs_groups.append(self.proprio_proj(batch[OBS_STATE])[:, :, None] + self.proprio_pos)
         obs_tokens = torch.cat(obs_groups, dim=2)
         readouts = self.readout_pos.expand(batch_size, -1, -1, -1)
-        per_step = torch.cat([obs_tokens, readouts], dim=2).flatten(1, 2)
-        x = torch.cat([task_tokens, per_step], dim=1)
-
-        key_valid = torch.cat([lang_mask, step_valid.repeat_interleave(self.n_obs_tokens + 1, dim=1)], dim=1)
-        allowed = self.rules[None] & key_valid[:, None, :]
-        for block in self.blocks:
-            x = block(x, allowed)
-        x = self.final_norm(x)
+        obs = torch.cat([obs_tokens, readouts], dim=2).flatten(1, 2)
 
         n_task = cfg.language_max_length
-        per_step_out = x[:, n_task:].view(batch_size, window, self.n_obs_tokens + 1, cfg.dim_model)
-        return {"task": x[:, :n_task], "obs": per_step_out[:, :, :-1], "readout": per_step_out[:, :, -1]}
+        task_allowed = self.rules[None, :n_task, :n_task] & distinct_mask[:, None, :]
+        key_valid = torch.cat(
+            [lang_mask, step_valid.repeat_interleave(self.n_obs_tokens + 1, dim=1)], dim=1
+        )
+        obs_allowed = self.rules[None, n_task:] & key_valid[:, None, :]
+        for block in self.blocks:
+            task, obs = block(task, obs, instruction, task_allowed, obs_allowed)
+
+        per_step_out = self.final_norm(obs).view(batch_size, window, self.n_obs_tokens + 1, cfg.dim_model)
+        return {
+            "task": self.final_norm(task)[instruction],
+            "obs": per_step_out[:, :, :-1],
+            "readout": per_step_out[:, :, -1],
+        }
 
 
 def windowed(batch: dict[str, Tensor], keys: list[str], window: int) -> tuple[dict[str, Tensor], Tensor]:
@@ -439,6 +315,8 @@ class OctoPolicy(PreTrainedPolicy):
     def __init__(self, config: OctoConfig, **kwargs):
         super().__init__(config)
         config.validate_features()
+        if config.num_threads is not None:
+            torch.set_num_threads(config.num_threads)
         self.config = config
         self.model = OctoModel(
             config,
