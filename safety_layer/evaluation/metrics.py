@@ -43,6 +43,11 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         detected = [i for i, a in enumerate(alarms) if a and i >= onset]
         delay = detected[0] - onset if detected else None
     stages_run = [r.stage.name for r in records if r.stage_started]
+    onsets = [i for i, a in enumerate(alarms) if a and (i == 0 or not alarms[i - 1])]
+    # The debounced alarm on the frames that were scored, as the blind baseline's random process is
+    # matched to it (docs/decisions/0024-benchmark-protocol.md).
+    scored = [r.anomaly for r in records if np.isfinite(r.score)]
+    transitions = Counter(zip([False, *scored], scored, strict=False))
     return {
         "seed": seed, "success": success, "outcome": outcome, "sum_reward": float(sum(rewards)),
         "max_reward": float(max(rewards, default=0.0)), "steps": len(records),
@@ -62,6 +67,14 @@ def episode_metrics(records: list[StepRecord], labels: list[bool], types: set[st
         "first_alarm_cameras": [] if first_alarm is None else sorted(
             k for k, v in records[first_alarm].camera_scores.items() if v >= records[first_alarm].threshold),
         "false_alarm_steps": int(sum(a and not g for a, g in zip(alarms, labels, strict=False))),
+        # Alarms raised (rising edges), and those raised on a frame that showed nothing wrong.
+        "alarm_onsets": len(onsets),
+        "false_alarm_onsets": sum(not labels[i] for i in onsets if i < len(labels)),
+        "alarm_transitions": {"miss_miss": transitions[(False, False)], "miss_hit": transitions[(False, True)],
+                              "hit_hit": transitions[(True, True)], "hit_miss": transitions[(True, False)]},
+        # The first step after the anomaly's last frame, None while it lasts to the end (or there is none).
+        "gt_cleared_step": (len(labels) - labels[::-1].index(True)
+                            if onset is not None and not labels[-1] else None),
         "gt_nominal_steps": int(sum(not g for g in labels)),
         "stages_run": stages_run, "last_stage": stages_run[-1] if stages_run else None,
         "stage_attempts": {s.name: ladder.attempts[s] - attempts0[s] for s in RECOVERY_STAGES} if ladder else {},

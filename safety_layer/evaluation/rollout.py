@@ -6,6 +6,7 @@ from lerobot.envs.utils import preprocess_observation
 from lerobot.utils.constants import ACTION
 
 from safety_layer.evaluation import env_contract
+from safety_layer.evaluation.episode_feed import EpisodeFeed
 from safety_layer.evaluation.metrics import episode_metrics
 from safety_layer.layer import SafetyLayer
 from safety_layer.rerun_log import EpisodeRecorder
@@ -20,8 +21,10 @@ def lerobot_frames(observation: dict) -> dict[str, np.ndarray]:
 
 
 def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, seed: int, max_steps: int,
-                recorder: EpisodeRecorder | None, frames_out: list | None, env_type: str) -> dict:
-    """One episode in a 1-env vector env whose info meets `env_contract`; returns its per-episode metrics."""
+                recorder: EpisodeRecorder | None, frames_out: list | None, env_type: str,
+                feed: EpisodeFeed | None = None) -> dict:
+    """One episode in a 1-env vector env whose info meets `env_contract`; returns its per-episode metrics.
+    `feed` gets each frame's ground-truth label before the layer judges it (a benchmark's oracle)."""
     ladder = layer.monitor.ladder
     attempts0 = dict(ladder.attempts) if ladder else {}
     layer.reset(episode_seed=seed)
@@ -33,6 +36,8 @@ def run_episode(env, layer: SafetyLayer, env_preprocessor, env_postprocessor, se
         labels.append(bool(gt))
         if gt_type:
             types.add(gt_type)
+        if feed is not None:
+            feed.frame_label(gt)
         obs = preprocess_observation(observation)
         obs["task"] = env_contract.task_description(env)
         obs = env_preprocessor(obs)

@@ -20,6 +20,7 @@ from tqdm import trange
 
 from safety_layer.detector.scorer import AnomalyScorer
 from safety_layer.evaluation.config import SafetyEvalPipelineConfig
+from safety_layer.evaluation.episode_feed import EpisodeFeed
 from safety_layer.evaluation.metrics import StageCounts, safety_metrics
 from safety_layer.evaluation.preset import resolve_preset
 from safety_layer.evaluation.rollout import run_episode
@@ -80,10 +81,12 @@ class EpisodeResult:
 
 class Condition:
     """One condition's env, policy and layer (with its own detector), built once per process; runs
-    episodes by index, each from seed `cfg.seed + index`, so which process runs it does not matter."""
+    episodes by index, each from seed `cfg.seed + index`, so which process runs it does not matter.
+    `feed`: told each episode's seed and each frame's label (a benchmark's oracle or blind scorer)."""
 
-    def __init__(self, cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = None):
-        self.cfg = cfg
+    def __init__(self, cfg: SafetyEvalPipelineConfig, detector: AnomalyScorer | None = None,
+                 feed: EpisodeFeed | None = None):
+        self.cfg, self.feed = cfg, feed
         set_seed(cfg.seed)
         layer_cfg = layer_config(cfg)
         self._owns_detector = detector is None
@@ -110,7 +113,8 @@ class Condition:
         self.layer = SafetyLayer.build(policy, preprocessor, postprocessor, layer_cfg, self.detector, success_model)
         self.action_names = [str(i) for i in range(layer_cfg.layout.action_dim)]
 
-    def run(self, ep: int) -> EpisodeResult:
+    def run(self, ep: int, params: dict | None = None) -> EpisodeResult:
+        """Episode `ep`; `params` go to the feed (what a benchmark measured for this episode)."""
         cfg, output_dir, ladder = self.cfg, Path(self.cfg.output_dir), self.layer.monitor.ladder
         recorder = (EpisodeRecorder(output_dir / "rerun" / f"episode_{ep:03d}.rrd",
                                     [k for k in cfg.env.features_map.values() if "image" in k], self.action_names)
@@ -119,9 +123,11 @@ class Condition:
         if cfg.paired_episodes:
             set_seed(cfg.seed + ep)
         cleared0 = dict(ladder.cleared) if ladder else {}
+        if self.feed is not None:
+            self.feed.begin_episode(cfg.seed + ep, params or {})
         with torch.no_grad():
             metrics = run_episode(self.env, self.layer, *self.env_processors, cfg.seed + ep, self.max_steps,
-                                  recorder, frames, env_type=cfg.env.type)
+                                  recorder, frames, env_type=cfg.env.type, feed=self.feed)
         if recorder is not None:
             recorder.close()
             metrics["rrd_path"] = str(recorder.path)
