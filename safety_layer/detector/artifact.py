@@ -172,6 +172,23 @@ def check_bank(path: Path, tensors: dict, dim: int) -> None:
         finite_array(path, "spacing", tensors["spacing"], (features.shape[0],), non_negative=True)
 
 
+def check_patch_bank(path: Path, tensors: dict, cfg_path: Path, params, dim: int) -> float:
+    """A patch bank's features (N, dim), mean and std (dim,), all finite, and its config entry's unit
+    (finite, > 0); returns the unit."""
+    if not isinstance(params, dict):
+        raise fail(cfg_path, "patch_bank", f"is {params!r}, not an object with the patch bank's unit")
+    unit = score_level(cfg_path, "patch_bank.unit", field(cfg_path, params, "unit", "patch_bank."), positive=True)
+    for name in ("features", "mean", "std"):
+        if name not in tensors:
+            raise fail(path, name, "is missing", RESTORE)
+    finite_array(path, "features", tensors["features"], (None, dim))
+    if tensors["features"].shape[0] == 0:
+        raise fail(path, "features", "is empty: a patch bank needs at least one nominal patch")
+    finite_array(path, "mean", tensors["mean"], (dim,))
+    finite_array(path, "std", tensors["std"], (dim,), non_negative=True)
+    return unit
+
+
 def check_parameters(path: Path, state: dict) -> None:
     """Every backbone weight is finite: a NaN weight makes every score NaN."""
     for name, value in state.items():

@@ -46,7 +46,11 @@ class ResNetTrunk(nn.Module):
         return self.body(x).flatten(1)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        return self.body[: self._feature_end](x).mean(dim=(2, 3))
+        return self.feature_map(x).mean(dim=(2, 3))
+
+    def feature_map(self, x: torch.Tensor) -> torch.Tensor:
+        """`feature_layer`'s spatial output before pooling, (B, C, h, w): the patches of an anomaly map."""
+        return self.body[: self._feature_end](x)
 
 
 def build_backbone(

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from safetensors.torch import save_file
 
 from safety_layer.detector.artifact import (
@@ -23,6 +24,7 @@ from safety_layer.detector.artifact import (
     check_debounce,
     check_operating_points,
     check_parameters,
+    check_patch_bank,
     fail,
     field,
     load_tensors,
@@ -37,9 +39,11 @@ from safety_layer.detector.backbone import (
     build_backbone,
     feature_dim,
 )
+from safety_layer.detector.backbone import feature_dim as stage_dim
 from safety_layer.detector.bank import INDEX_TYPES, MemoryBank
 from safety_layer.detector.debounce import NofMDebounce
-from safety_layer.detector.preprocess import frames_to_tensor, validate_frames, validate_roi
+from safety_layer.detector.patch_bank import PATCH_BANK_FILE, PatchBank
+from safety_layer.detector.preprocess import crop_rows_cols, frames_to_tensor, validate_frames, validate_roi
 from safety_layer.detector.scorer import CalibratedScorer
 
 
@@ -108,8 +112,12 @@ class AnomalyDetector(DetectorMember):
         image_size: int, threshold: float = float("inf"), threshold_info: dict | None = None,
         debounce_n: int = 2, debounce_m: int = 3, batch_size: int = 64, device: str | torch.device = "cpu",
         roi: tuple[float, float, float, float] | None = None, extra: dict | None = None,
+        patch_bank: PatchBank | None = None,
     ):
         image_dim = feature_dim(arch, backbone.feature_layer)
+        if patch_bank is not None and patch_bank.dim != image_dim:
+            raise ValueError(f"patch bank dim {patch_bank.dim} does not match {arch} {backbone.feature_layer}'s "
+                             f"{image_dim} channels")
         state_dim = self._conditioning_dim({name: getattr(self, name) for name in self.kind_params})
         if image_dim + state_dim != bank.dim:
             raise ValueError(f"bank feature dim {bank.dim} does not match {arch} {backbone.feature_layer}'s "
@@ -127,6 +135,7 @@ class AnomalyDetector(DetectorMember):
         self.debounce_n, self.debounce_m = debounce_n, debounce_m
         self.batch_size = batch_size
         self.extra = extra or {}
+        self.patch_bank = patch_bank
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}
         # Trace now, so that the first frame at run time is not the one that pays for it.
         self._feature_pass(self._to_tensor(np.zeros((1, *self.frame_hw, 3), np.uint8)))
@@ -163,6 +172,38 @@ class AnomalyDetector(DetectorMember):
         """Anomaly scores, float32 (B,): distance to the nearest nominal features in z-scored space."""
         return self.bank.score(self.features(frames)).numpy().astype(np.float32)
 
+    @torch.inference_mode()
+    def anomaly_map(self, frames: np.ndarray) -> np.ndarray:
+        """Per-pixel anomaly, float32 (B, H, W) over the whole frame, of uint8 (B, H, W, 3) frames: each
+        patch's distance to the nearest nominal patches (`PatchBank`, in its unit), upsampled bilinearly
+        over the region of interest; 0 outside it. Eager and apart from `score`, which it leaves as it is:
+        only alarmed frames are mapped (docs/decisions/0027-anomaly-maps.md)."""
+        if self.patch_bank is None:
+            raise ValueError(f"the {self.camera_key} member has no patch bank (trained before anomaly maps, or "
+                             "with --patch_bank.enabled=false): retrain it to map anomalies")
+        frames = validate_frames(frames, self.frame_hw)
+        rows, cols = crop_rows_cols(self.frame_hw, self.roi)
+        patches = self.patch_bank.distances(self.feature_maps(frames))
+        out = np.zeros(frames.shape[:3], np.float32)
+        out[:, rows, cols] = F.interpolate(patches[:, None], size=(rows.stop - rows.start, cols.stop - cols.start),
+                                           mode="bilinear", align_corners=False)[:, 0].numpy()
+        return out
+
+    @torch.inference_mode()
+    def feature_maps(self, frames: np.ndarray) -> torch.Tensor:
+        """The trunk's spatial features before pooling of uint8 (B, H, W, 3) frames: (B, C, h, w), on CPU."""
+        frames = validate_frames(frames, self.frame_hw)
+        return torch.cat([self.backbone.feature_map(self._to_tensor(frames[i : i + self.batch_size])).cpu()
+                          for i in range(0, len(frames), self.batch_size)])
+
+    def anomaly_maps(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """{camera key: `anomaly_map`} of this member's camera; empty without a patch bank."""
+        if self.patch_bank is None:
+            return {}
+        if self.camera_key not in views:
+            raise KeyError(f"no frames of camera {self.camera_key!r} (got {sorted(views)})")
+        return {self.camera_key: self.anomaly_map(views[self.camera_key])}
+
     def config_dict(self) -> dict:
         return {
             "format_version": FORMAT_VERSION,
@@ -179,6 +220,7 @@ class AnomalyDetector(DetectorMember):
             "threshold_info": self.threshold_info,
             "debounce": {"n": self.debounce_n, "m": self.debounce_m},
             "bank": self.bank.params(),
+            **({} if self.patch_bank is None else {"patch_bank": self.patch_bank.params()}),
             **self.extra,
         }
 
@@ -188,6 +230,9 @@ class AnomalyDetector(DetectorMember):
         state = {k: v.detach().cpu().contiguous() for k, v in self.backbone.state_dict().items()}
         save_file(state, str(directory / BACKBONE_FILE))
         save_file({k: v.cpu().contiguous() for k, v in self.bank.tensors().items()}, str(directory / BANK_FILE))
+        if self.patch_bank is not None:
+            save_file({k: v.contiguous() for k, v in self.patch_bank.tensors().items()},
+                      str(directory / PATCH_BANK_FILE))
         (directory / CONFIG_FILE).write_text(json.dumps(self.config_dict(), indent=2, default=float))
         return directory
 
@@ -259,6 +304,13 @@ class AnomalyDetector(DetectorMember):
         check_bank(bank_path, bank_tensors, positive_int(config_path, cfg, "feature_dim"))
         kind_params = {k: cfg[k] for k in cls.kind_params if k in cfg}  # older artifacts: the defaults
         cls._checked_config(config_path, cfg, kind_params, as_member)
+        patch_bank = None
+        if "patch_bank" in cfg:  # detectors trained before anomaly maps have none
+            patch_path = directory / PATCH_BANK_FILE
+            patch_tensors = load_tensors(patch_path, "the patch bank of the anomaly maps")
+            unit = check_patch_bank(patch_path, patch_tensors, config_path, cfg["patch_bank"],
+                                    stage_dim(cfg["arch"], cfg.get("feature_layer", "layer4")))
+            patch_bank = PatchBank(patch_tensors["features"], patch_tensors["mean"], patch_tensors["std"], unit)
         # Artifacts from before feature layers were selectable used the final stage.
         backbone = build_backbone(cfg["arch"], init="random", feature_layer=cfg.get("feature_layer", "layer4"))
         state = load_tensors(backbone_path, "the backbone's weights")
@@ -274,7 +326,8 @@ class AnomalyDetector(DetectorMember):
         # `release`: an older artifact's release check, removed (docs/decisions/0011-removed-options.md); it
         # and its release_bank.safetensors are ignored.
         known = {"format_version", "kind", "arch", "feature_layer", "camera_key", "frame_hw", "image_size", "roi",
-                 "feature_dim", "threshold", "threshold_info", "debounce", "bank", "release", *kind_params}
+                 "feature_dim", "threshold", "threshold_info", "debounce", "bank", "release", "patch_bank",
+                 *kind_params}
         with naming(config_path):
             bank = MemoryBank(
                 bank_tensors["features"], bank_tensors["mean"], bank_tensors["std"], index_type=bank_params["index"],
@@ -286,5 +339,5 @@ class AnomalyDetector(DetectorMember):
                 backbone, bank, arch=cfg["arch"], camera_key=cfg["camera_key"], frame_hw=tuple(cfg["frame_hw"]),
                 image_size=cfg["image_size"], threshold=cfg["threshold"], threshold_info=cfg["threshold_info"],
                 debounce_n=cfg["debounce"]["n"], debounce_m=cfg["debounce"]["m"], device=device, roi=cfg.get("roi"),
-                extra={k: v for k, v in cfg.items() if k not in known}, **kind_params,
+                extra={k: v for k, v in cfg.items() if k not in known}, patch_bank=patch_bank, **kind_params,
             )

@@ -209,6 +209,17 @@ class MultiCameraDetector(CalibratedScorer):
         return {name: s.astype(np.float32) for name, s in
                 member_units(raw, self.combination, self.normalizers, self.calibration_scores).items()}
 
+    def anomaly_maps(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Each localising member's map of its camera (`AnomalyDetector.anomaly_map`); the temporal and
+        sharpness members localise nothing."""
+        maps: dict[str, np.ndarray] = {}
+        for det in self.members.values():
+            if det.camera_key not in views:  # a camera the caller did not ask to map
+                continue
+            for key, heat in det.anomaly_maps(views).items():
+                maps[key] = heat if key not in maps else np.maximum(maps[key], heat)
+        return maps
+
     def reset(self) -> None:
         """Starts a new episode: temporal members forget their history."""
         for det in self.members.values():

@@ -48,14 +48,22 @@ def validate_roi(roi) -> tuple[float, float, float, float] | None:
     return top, left, bottom, right
 
 
+def crop_rows_cols(frame_hw: tuple[int, int], roi: tuple[float, float, float, float] | None) -> tuple[slice, slice]:
+    """The rows and columns of an (H, W) frame a region of interest covers (all of them when roi is None)."""
+    h, w = frame_hw
+    if roi is None:
+        return slice(0, h), slice(0, w)
+    top, left, bottom, right = roi
+    rows = slice(round(top * h), max(round(bottom * h), round(top * h) + 1))
+    cols = slice(round(left * w), max(round(right * w), round(left * w) + 1))
+    return rows, cols
+
+
 def crop_roi(frames: np.ndarray, roi: tuple[float, float, float, float] | None) -> np.ndarray:
     """The region of interest of uint8 (B, H, W, 3) frames (all of them when roi is None)."""
     if roi is None:
         return frames
-    top, left, bottom, right = roi
-    h, w = frames.shape[1:3]
-    rows = slice(round(top * h), max(round(bottom * h), round(top * h) + 1))
-    cols = slice(round(left * w), max(round(right * w), round(left * w) + 1))
+    rows, cols = crop_rows_cols(frames.shape[1:3], roi)
     return frames[:, rows, cols]
 
 

@@ -58,6 +58,13 @@ class AnomalyScorer(ABC):
     def observe(self, views: dict[str, np.ndarray]) -> None:
         """Views of a frame that is not scored (detection stride), restricted to `history_keys`."""
 
+    def anomaly_maps(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """{camera key: float32 (1, H, W) per-pixel anomaly} for the cameras whose members localise (the
+        frame members with a patch bank), in units of a high quantile of nominal patches; empty for a
+        scorer that localises nothing. Called on alarmed frames only, never on the scoring path
+        (docs/decisions/0027-anomaly-maps.md)."""
+        return {}
+
     def close(self) -> None:  # noqa: B027 - only a detector holding a process or threads overrides it
         """Releases what the detector holds (a worker process); a no-op for an in-process detector."""
 

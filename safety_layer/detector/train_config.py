@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from safety_layer.detector.backbone import FEATURE_DIMS, FEATURE_LAYERS, INITS
 from safety_layer.detector.bank import INDEX_TYPES
 from safety_layer.detector.dino import DinoConfig
+from safety_layer.detector.patch_bank import SAMPLINGS
 
 THRESHOLD_METHODS = ("auto", "conformal", "conformal_rollout", "start", "max_f1")
 
@@ -44,6 +45,18 @@ class BankConfig:
     ivf_nlist: int | None = None
     ivf_nprobe: int = 8
     hnsw_m: int = 32
+
+
+@dataclass
+class PatchBankConfig:
+    """The frame members' bank of nominal patch features, for anomaly maps only: the score never reads it
+    (docs/decisions/0027-anomaly-maps.md)."""
+
+    enabled: bool = True
+    max_frames: int = 400  # evenly spaced bank frames whose patches are drawn from
+    size: int = 16384  # patches kept
+    sampling: str = "random"  # random | coreset (k-center greedy, slower)
+    quantile: float = 0.99  # of held-out nominal patches' distances: the maps' unit
 
 
 @dataclass
@@ -131,6 +144,7 @@ class TrainDetectorConfig:
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     dino: DinoConfig = field(default_factory=DinoConfig)
     bank: BankConfig = field(default_factory=BankConfig)
+    patch_bank: PatchBankConfig = field(default_factory=PatchBankConfig)
     threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     sharpness: SharpnessConfig = field(default_factory=SharpnessConfig)
@@ -190,6 +204,10 @@ def check_ranges(cfg: "TrainDetectorConfig") -> None:
         "bank.frame_stride": (k.frame_stride, _count(1)), "bank.coreset_size": (k.coreset_size, _count(1, True)),
         "bank.ivf_nlist": (k.ivf_nlist, _count(1, optional=True)), "bank.ivf_nprobe": (k.ivf_nprobe, _count(1)),
         "bank.hnsw_m": (k.hnsw_m, _count(1)),
+        "patch_bank.max_frames": (cfg.patch_bank.max_frames, _count(1)),
+        "patch_bank.size": (cfg.patch_bank.size, _count(1)),
+        "patch_bank.sampling": (cfg.patch_bank.sampling, _one_of(SAMPLINGS)),
+        "patch_bank.quantile": (cfg.patch_bank.quantile, _rate()),
         "threshold.method": (t.method, _one_of(THRESHOLD_METHODS)),
         "threshold.false_alarm_rate": (t.false_alarm_rate, _rate()),
         "threshold.rollout_false_alarm_rate": (t.rollout_false_alarm_rate, _rate(optional=True)),

@@ -15,6 +15,7 @@ from safety_layer.detector.calibration import Calibration, calibrate
 from safety_layer.detector.data import FrameSet
 from safety_layer.detector.detector import AnomalyDetector, DetectorMember
 from safety_layer.detector.dino import train_dino
+from safety_layer.detector.patch_bank import PatchBank
 from safety_layer.detector.preprocess import crop_roi, validate_roi
 from safety_layer.detector.report import TrainingReport
 from safety_layer.detector.scorer import AnomalyScorer
@@ -76,6 +77,29 @@ def _build_detector(backbone: ResNetTrunk, cfg: TrainDetectorConfig, camera_key:
                  "bank_frames": int(len(raw)), "bank_size": len(det.bank)}
 
 
+# Held-out frames whose patches set a patch bank's unit: 100 frames give thousands of patches, plenty for
+# its 0.99 quantile, and each costs a search of the whole patch bank.
+PATCH_CALIBRATION_FRAMES = 100
+
+
+def _evenly(frames: FrameSet, n: int) -> np.ndarray:
+    """At most `n` of the frames, evenly spaced."""
+    return frames.frames[np.unique(np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(int))]
+
+
+def build_patch_bank(det: AnomalyDetector, cfg: TrainDetectorConfig, bank_frames: FrameSet,
+                     calibration: FrameSet | None) -> PatchBank:
+    """The patch bank of `det`'s anomaly maps, from up to `patch_bank.max_frames` bank frames, its unit the
+    `patch_bank.quantile` of up to `PATCH_CALIBRATION_FRAMES` held-out nominal calibration frames' patches
+    (1 without a calibration split)."""
+    pcfg = cfg.patch_bank
+    patch_bank = PatchBank.build(det.feature_maps(_evenly(bank_frames, pcfg.max_frames)), pcfg.size,
+                                 pcfg.sampling, cfg.seed)
+    if calibration is not None and len(calibration):
+        patch_bank.calibrate(det.feature_maps(_evenly(calibration, PATCH_CALIBRATION_FRAMES)), pcfg.quantile)
+    return patch_bank
+
+
 def _evaluate(det: AnomalyDetector, cfg: TrainDetectorConfig, frames: SplitFrames) -> Calibration:
     """Scores every held-out split and calibrates `det` on them."""
     scores = {split: _score_frames(det, split_frames, cfg.progress, f"score {split}")
@@ -118,6 +142,10 @@ def train_frame_member(cfg: TrainDetectorConfig, camera_key: str, frames: SplitF
         timings["dino_s"] = dino["seconds"]
     det, bank_timings = _build_detector(backbone, cfg, camera_key, bank_frames, frame_hw, device)
     timings.update(bank_timings)
+    if cfg.patch_bank.enabled:
+        t0 = time.perf_counter()
+        det.patch_bank = build_patch_bank(det, cfg, bank_frames, frames.calibration)
+        timings["patch_bank_s"] = time.perf_counter() - t0
     evaluation = _evaluate(det, cfg, frames)
     timings["total_train_s"] = timings.get("decode_s", 0.0) + time.perf_counter() - t_start
     timings["single_frame_fps"] = views_per_second(det, {camera_key: bank.frames[:1]})

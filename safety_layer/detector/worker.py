@@ -121,7 +121,7 @@ def _describe(detector: CalibratedScorer) -> dict:
 def _calls(detector: CalibratedScorer) -> dict:
     """The calls the parent may send, by name: the interface's, and the switch of operating point."""
     return {"score_views": detector.score_views, "observe": detector.observe, "reset": detector.reset,
-            "use_threshold": detector.use_threshold}
+            "use_threshold": detector.use_threshold, "anomaly_maps": detector.anomaly_maps}
 
 
 def _serve(requests: int, replies: int, directory: str, threshold: str | float | None, torch_threads: int) -> None:
@@ -268,6 +268,11 @@ class DetectorProcess(AnomalyScorer):
 
     def reset(self) -> None:
         self._call("reset")
+
+    def anomaly_maps(self, views: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Mapped in the worker, after the frame's score has been returned; bounded by `timeout_s`, not by
+        a frame's `call_timeout_s`, since no decision waits on it (docs/decisions/0027-anomaly-maps.md)."""
+        return self._call("anomaly_maps", views)
 
     def use_threshold(self, method: str | float) -> None:
         self._call("use_threshold", method)

@@ -13,6 +13,7 @@ from safety_layer import MultiCameraDetector, load_detector
 from safety_layer.detector.backbone import build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank
 from safety_layer.detector.motion import MotionDetector, lagged_differences
+from safety_layer.detector.patch_bank import PatchBank
 from safety_layer.detector.worker import DetectorProcess, DetectorProcessError, DetectorTimeout
 
 WRIST, SCENE = "observation.images.wrist", "observation.images.scene"
@@ -24,6 +25,7 @@ def saved_detector(synth_frames, tmp_path_factory):
     """A wrist frame member and a temporal scene member, so the worker must keep each episode's history."""
     bank, nominal, _ = synth_frames
     frame = make_detector(bank, camera_key=WRIST)
+    frame.patch_bank = PatchBank.build(frame.feature_maps(bank), size=200)
     torch.manual_seed(0)
     motion = MotionDetector(build_backbone("resnet18", "random", feature_layer="layer2"),
                             MemoryBank.from_raw_features(torch.zeros(2, feature_dim("resnet18", "layer2"))), lag=2,
@@ -69,6 +71,15 @@ def test_the_worker_scores_what_the_detector_scores_in_process_history_included(
     worker.reset()  # a new episode: the worker forgets the last one's frames, as the detector does
     again = worker.score_views({WRIST: frames[0][None], SCENE: frames[3][None]})
     np.testing.assert_array_equal(again[SCENE + "_motion"], first[SCENE + "_motion"])
+
+
+def test_the_worker_maps_what_the_detector_maps_in_process(saved_detector, worker, synth_frames):
+    _, nominal, occluded = synth_frames
+    views = {WRIST: occluded[:1], SCENE: nominal[:1]}
+    here = load_detector(saved_detector).anomaly_maps(views)
+    there = worker.anomaly_maps(views)
+    assert set(there) == set(here) == {WRIST}  # the temporal member localises nothing
+    np.testing.assert_allclose(there[WRIST], here[WRIST], rtol=1e-5, atol=1e-6)
 
 
 def test_a_bad_frame_raises_the_detectors_own_error_and_the_worker_carries_on(worker, synth_frames):
