@@ -7,3 +7,13 @@ ANOMALY_KEY = "safety.anomaly"
 ANOMALY_TYPE_KEY = "safety.anomaly_type"
 # That list, as a JSON array of names, beside the dataset's other metadata.
 ANOMALY_TYPES_FILE = "meta/bowl_anomaly_types.json"
+# uint8 (H, W) per frame and camera: 1 on the pixels of the active anomaly, the ground truth of the
+# detector's anomaly maps (docs/decisions/0027-anomaly-maps.md); recorded with an anomaly suite only.
+ANOMALY_MASK_PREFIX = "safety.anomaly_mask."
+# bool (1,) per frame: the masks are known; False for an anomaly whose injector cannot localise it.
+ANOMALY_MASK_KNOWN_KEY = "safety.anomaly_mask_known"
+
+
+def anomaly_mask_key(camera_key: str) -> str:
+    """The mask feature of a camera: observation.images.wrist -> safety.anomaly_mask.wrist."""
+    return ANOMALY_MASK_PREFIX + camera_key.rsplit(".", 1)[-1]

@@ -194,3 +194,39 @@ def test_the_schedule_refuses_to_start_an_episode_over_an_active_injector(make_b
     env.reset(seed=0)
     with pytest.raises(RuntimeError, match="end_episode"):
         env.schedule.reset(env.np_random, env._scene_context())
+
+
+LOCALISED = ("bowl_covered", "camera_covered", "distractor", "hand_obstruction")
+
+
+@pytest.mark.parametrize("name", LOCALISED)
+def test_a_localised_injectors_masks_cover_the_pixels_it_changes(make_bowl_env, name):
+    spec = [{"type": name, "at_start": 1.0, "duration": 5.0}]
+    nominal_env, env = make_bowl_env(image_size=64), make_bowl_env(image_size=64, anomalies=spec)
+    nominal_env.reset(seed=4)
+    assert not any(m.any() for m in nominal_env.anomaly_masks().values())  # no anomaly: nothing masked
+    env.reset(seed=4)
+    for _ in range(3):
+        nominal, *_ = nominal_env.step(HOLD)
+        injected, *_, info = env.step(HOLD)
+    assert info["anomaly_type"] == name
+    masks = env.anomaly_masks()
+    for cam, mask in masks.items():
+        assert mask.shape == (64, 64) and mask.dtype == bool
+        changed = np.any(nominal["pixels"][cam] != injected["pixels"][cam], axis=-1)
+        if cam in available_injectors()[name].cameras:
+            assert mask.sum() >= 20, f"{name}'s {cam} mask is (nearly) empty"
+        if mask.any():  # its pixels are ones the anomaly changed (shadows and reflections change a few more)
+            assert changed[mask].mean() > 0.9, cam
+    if name == "camera_covered":  # an image-space edit: the mask is exactly what it changed
+        changed = np.any(nominal["pixels"]["wrist"] != injected["pixels"]["wrist"], axis=-1)
+        np.testing.assert_array_equal(masks["wrist"], changed)
+        assert not masks["scene"].any()
+
+
+@pytest.mark.parametrize("name", sorted(set(available_injectors()) - set(LOCALISED)))
+def test_an_injector_that_cannot_localise_its_anomaly_reports_no_masks(make_bowl_env, name):
+    env = make_bowl_env(image_size=32, anomalies=[{"type": name, "at_start": 1.0, "duration": 5.0}])
+    env.reset(seed=4)
+    *_, info = env.step(HOLD)
+    assert info["anomaly_type"] == name and env.anomaly_masks() is None

@@ -106,3 +106,35 @@ def test_a_given_actor_is_recorded_with_each_episode_seed(tmp_path):
     assert [m["seed"] for m in episode_meta(root)] == [5, 6]
     actions = LeRobotDataset("local/test", root=root, video_backend="pyav").hf_dataset.with_format("numpy")["action"]
     assert len(actions) == 8 and not np.any(actions)
+
+
+def test_a_recording_with_anomalies_stores_each_frames_masks_as_ground_truth(tmp_path):
+    from safety_layer.detector.localization import load_masks
+    from safety_layer.labels import ANOMALY_MASK_KNOWN_KEY, anomaly_mask_key
+
+    root = tmp_path / "ds"
+    rec.record(make_cfg(root, n_episodes=2, anomalies="camera_covered", env=BowlEnvConfig(image_size=32)))
+    ds = LeRobotDataset("local/test", root=root, video_backend="pyav")
+    assert tuple(ds.meta.features[anomaly_mask_key("observation.images.wrist")]["shape"]) == (32, 32)
+    labels = ds.hf_dataset.with_format("numpy").select_columns([ANOMALY_KEY])[:][ANOMALY_KEY].reshape(-1)
+    wrist = load_masks("local/test", root, "observation.images.wrist")
+    scene = load_masks("local/test", root, "observation.images.scene")
+    assert wrist.masks.shape == (len(labels), 32, 32) and wrist.known.all()
+    np.testing.assert_array_equal(wrist.masks.any(axis=(1, 2)), labels)  # the cloth, on its frames only
+    assert wrist.masks[labels].mean() > 0.5 and not scene.masks.any()
+    assert ANOMALY_MASK_KNOWN_KEY in ds.meta.features
+
+
+def test_an_unlocalised_anomaly_is_stored_as_unknown_and_a_nominal_recording_has_no_masks(tmp_path):
+    from lerobot_env_bowl.env import BowlEnv
+
+    from safety_layer.labels import ANOMALY_MASK_KNOWN_KEY, anomaly_mask_key
+
+    env = BowlEnv(image_size=32, anomalies=[{"type": "lighting_change", "at_start": 1.0}])
+    try:
+        env.reset(seed=0)
+        masks = rec.frame_masks(env)
+    finally:
+        env.close()
+    assert not masks[ANOMALY_MASK_KNOWN_KEY][0] and not masks[anomaly_mask_key("scene")].any()
+    assert not any(k.startswith("safety.anomaly_mask") for k in rec.dataset_features(32))

@@ -15,7 +15,7 @@ import importlib
 import inspect
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib.resources import files
@@ -171,6 +171,8 @@ class AnomalyInjector:
     cameras: ClassVar[tuple[str, ...]] = ("scene",)
     image_space: ClassVar[bool] = False  # True: edits images only, the simulated scene is untouched
     restores: ClassVar[bool] = True  # the scene is exactly as before once the injector ends
+    # The scene bodies whose rendered pixels are the anomaly: `masks` reads them off a segmentation render.
+    mask_bodies: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, onset=(0.5, 3.0), at_start: float = 0.3, duration=(5.0, 8.0),
                  approach_radius: float | None = None):
@@ -203,6 +205,17 @@ class AnomalyInjector:
     def image(self, pixels: dict[str, np.ndarray], ctx: SceneContext, rng) -> dict[str, np.ndarray]:
         return pixels
 
+    def masks(self, ctx: SceneContext, cameras: tuple[str, ...], image_hw: tuple[int, int],
+              segment: Callable[[str], np.ndarray]) -> dict[str, np.ndarray] | None:
+        """Per-camera bool (H, W) masks of the pixels this active anomaly occupies in the current images,
+        the ground truth of a localising detector; None where the injector cannot know them (a lighting
+        change, a blur, a bowl taken away: their anomaly is everywhere or an absence).
+        `segment(camera)`: that camera's per-pixel root body ids, -1 where no geom is seen."""
+        if not self.mask_bodies:
+            return None
+        ids = [ctx.model.body(name).id for name in self.mask_bodies]
+        return {cam: np.isin(segment(cam), ids) for cam in cameras}
+
 
 # ------------------------------------------------------------------------------- image-space injectors
 @register_injector("camera_covered")
@@ -223,15 +236,24 @@ class CameraCovered(AnomalyInjector):
         self.colour = rng.uniform(15, 60, size=3)
         self.noise_seed = int(rng.integers(1 << 31))
 
+    def _region(self, h: int, w: int) -> tuple[slice, slice]:
+        n = math.ceil(self.coverage * (h if self.side < 2 else w))
+        return [np.s_[:n, :], np.s_[h - n:, :], np.s_[:, :n], np.s_[:, w - n:]][self.side]
+
     def image(self, pixels, ctx, rng):
         img = pixels["wrist"].copy()
         h, w = img.shape[:2]
         weave = np.random.default_rng(self.noise_seed).normal(0, 6, size=(h, w, 1))
         cloth = np.clip(self.colour + weave, 0, 255).astype(np.uint8)
-        n = math.ceil(self.coverage * (h if self.side < 2 else w))
-        region = [np.s_[:n, :], np.s_[h - n:, :], np.s_[:, :n], np.s_[:, w - n:]][self.side]
+        region = self._region(h, w)
         img[region] = cloth[region]
         return {**pixels, "wrist": img}
+
+    def masks(self, ctx, cameras, image_hw, segment):
+        """The cloth's region of the wrist image; nothing of the other cameras."""
+        out = {cam: np.zeros(image_hw, bool) for cam in cameras}
+        out["wrist"][self._region(*image_hw)] = True
+        return out
 
 
 @register_injector("motion_blur")
@@ -262,6 +284,8 @@ class MotionBlur(AnomalyInjector):
 @register_injector("bowl_covered")
 class BowlCovered(AnomalyInjector):
     """A lid is put on the target bowl."""
+
+    mask_bodies = ("bowl_cover",)
 
     def on_step(self, ctx):
         ctx.set_body("bowl_cover", ctx.body_pos(ctx.target_bowl) + [0, 0, scene.BOWL_HEIGHT + 0.006])
@@ -369,6 +393,7 @@ class HandObstruction(AnomalyInjector):
     """A human hand slides in front of the wrist camera, stays, and slides out (the paper's Fig. 2)."""
 
     cameras = ("wrist",)
+    mask_bodies = ("obstruction",)
 
     def __init__(self, distance_m=(0.08, 0.12), slide_s: float = 0.6, **timing):
         super().__init__(**timing)
@@ -433,6 +458,8 @@ class LightingChange(AnomalyInjector):
 @register_injector("distractor")
 class Distractor(AnomalyInjector):
     """An unknown object (a yellow mug) appears on the table next to the target bowl."""
+
+    mask_bodies = ("distractor",)
 
     def sample(self, rng, ctx):
         super().sample(rng, ctx)

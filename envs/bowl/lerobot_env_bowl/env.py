@@ -411,6 +411,29 @@ class BowlEnv(gym.Env):
             "task": self.task_description,
         }
 
+    def anomaly_masks(self) -> dict[str, np.ndarray] | None:
+        """Per-camera bool (H, W) masks of the active anomaly's pixels in the last observation: all False
+        while none is active; None while the active injector does not know its pixels (`masks`). Scene
+        objects are read off a segmentation render of the same state, exact for what each camera sees
+        (an arm in front of the lid hides that part of it)."""
+        hw = (self.image_size, self.image_size)
+        if self.schedule.active_label(self.elapsed_s) is None:
+            return {cam: np.zeros(hw, bool) for cam in CAMERAS}
+        return self.schedule.current.masks(self._scene_context(), CAMERAS, hw, self._segment)
+
+    def _segment(self, camera: str) -> np.ndarray:
+        """Root body id of every pixel of `camera`'s view (-1: no geom)."""
+        self._renderer.enable_segmentation_rendering()
+        try:
+            self._renderer.update_scene(self.data, camera=camera)
+            ids, types = np.moveaxis(self._renderer.render(), -1, 0)
+        finally:
+            self._renderer.disable_segmentation_rendering()
+        geom = (types == mujoco.mjtObj.mjOBJ_GEOM) & (ids >= 0)
+        out = np.full(ids.shape, -1, np.int64)
+        out[geom] = self.model.body_rootid[self.model.geom_bodyid[ids[geom]]]
+        return out
+
     def render(self):
         if self._video_renderer is None:
             self._video_renderer = mujoco.Renderer(self.model, self.render_size, self.render_size)

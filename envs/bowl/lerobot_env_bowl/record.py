@@ -33,7 +33,13 @@ from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.constants import ACTION_NAMES, CAMERAS, STATE_NAMES, SUCCESS_KEY
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.expert import ScriptedExpert
-from safety_layer.labels import ANOMALY_KEY, ANOMALY_TYPE_KEY, ANOMALY_TYPES_FILE
+from safety_layer.labels import (
+    ANOMALY_KEY,
+    ANOMALY_MASK_KNOWN_KEY,
+    ANOMALY_TYPE_KEY,
+    ANOMALY_TYPES_FILE,
+    anomaly_mask_key,
+)
 
 EPISODES_FILE = "meta/bowl_episodes.jsonl"
 log = logging.getLogger(__name__)
@@ -104,7 +110,17 @@ def check_local_checkpoint(policy_path: str | Path) -> None:
                          "saved policy (.../pretrained_model); policies are not downloaded")
 
 
-def dataset_features(image_size: int) -> dict:
+def mask_features(image_size: int) -> dict:
+    """The anomaly masks' features (`BowlEnv.anomaly_masks`): a uint8 (H, W) array per camera in the
+    frames' table, where LeRobot keeps any numeric feature, and whether they are known
+    (docs/decisions/0027-anomaly-maps.md)."""
+    mask = {"dtype": "uint8", "shape": (image_size, image_size), "names": ["height", "width"]}
+    return {**{anomaly_mask_key(cam): dict(mask) for cam in CAMERAS},
+            ANOMALY_MASK_KNOWN_KEY: {"dtype": "bool", "shape": (1,), "names": None}}
+
+
+def dataset_features(image_size: int, masks: bool = False) -> dict:
+    """A bowl dataset's features; with `masks` (recordings with an anomaly suite) the anomaly masks too."""
     image = {"dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"]}
     return {
         **{f"observation.images.{cam}": dict(image) for cam in CAMERAS},
@@ -113,6 +129,7 @@ def dataset_features(image_size: int) -> dict:
         SUCCESS_KEY: {"dtype": "bool", "shape": (1,), "names": None},
         ANOMALY_KEY: {"dtype": "bool", "shape": (1,), "names": None},
         ANOMALY_TYPE_KEY: {"dtype": "int64", "shape": (1,), "names": None},
+        **(mask_features(image_size) if masks else {}),
     }
 
 
@@ -179,9 +196,9 @@ def check_root(cfg: RecordConfig) -> None:
                                 "resume; choose a new --root, or the root of a dataset bowl-record wrote")
 
 
-def _open_dataset(cfg: RecordConfig) -> tuple[LeRobotDataset, list[str], int]:
+def _open_dataset(cfg: RecordConfig, masks: bool) -> tuple[LeRobotDataset, list[str], int]:
     types_path = cfg.root / ANOMALY_TYPES_FILE
-    if cfg.root.exists():  # a dataset to resume (`check_root`)
+    if cfg.root.exists():  # a dataset to resume (`check_root`); it keeps its own choice of masks
         ds = LeRobotDataset.resume(cfg.repo_id, root=cfg.root, rgb_encoder=cfg.video)
         expected = dataset_features(cfg.env.image_size)
         missing = [k for k in expected if k not in ds.meta.features]
@@ -189,14 +206,26 @@ def _open_dataset(cfg: RecordConfig) -> tuple[LeRobotDataset, list[str], int]:
             raise ValueError(f"{cfg.root} is not a bowl dataset (missing features {missing}); use a new --root")
         types = json.loads(types_path.read_text()) if types_path.exists() else []
         return ds, types, ds.meta.total_episodes
-    ds = LeRobotDataset.create(cfg.repo_id, fps=cfg.env.fps, features=dataset_features(cfg.env.image_size),
+    ds = LeRobotDataset.create(cfg.repo_id, fps=cfg.env.fps, features=dataset_features(cfg.env.image_size, masks),
                                root=cfg.root, robot_type="franka_panda", use_videos=True,
                                rgb_encoder=cfg.video)
     return ds, [], 0
 
 
-def record_episode(env: BowlEnv, actor, seed: int, anomaly_types: list[str]) -> tuple[list[dict], dict]:
-    """Runs one episode; returns its frames (not yet written) and its metadata."""
+def frame_masks(scene_env: BowlEnv) -> dict[str, np.ndarray]:
+    """The current observation's anomaly masks as the dataset's mask features (zeros, not known, where the
+    active injector cannot localise its anomaly)."""
+    masks = scene_env.anomaly_masks()
+    hw = (scene_env.image_size, scene_env.image_size)
+    return {**{anomaly_mask_key(cam): (np.zeros(hw, np.uint8) if masks is None else masks[cam].astype(np.uint8))
+               for cam in CAMERAS},
+            ANOMALY_MASK_KNOWN_KEY: np.array([masks is not None])}
+
+
+def record_episode(env: BowlEnv, actor, seed: int, anomaly_types: list[str],
+                   masks: bool = False) -> tuple[list[dict], dict]:
+    """Runs one episode; returns its frames (not yet written) and its metadata; with `masks`, each frame
+    holds its anomaly masks."""
     obs, info = env.reset(seed=seed)
     scene_env = env.unwrapped
     actor.reset()
@@ -214,6 +243,8 @@ def record_episode(env: BowlEnv, actor, seed: int, anomaly_types: list[str]) -> 
             ANOMALY_TYPE_KEY: np.array([anomaly_types.index(label) + 1 if label else 0], dtype=np.int64),
             "task": scene_env.task_description,
         }
+        if masks:
+            frame |= frame_masks(scene_env)
         obs, _, terminated, truncated, info = env.step(action)
         frame[SUCCESS_KEY] = np.array([info["is_success"]])
         frames.append(frame)
@@ -263,7 +294,8 @@ def record(cfg: RecordConfig, actor=None, source: str | None = None) -> Path:
     if actor is None:
         actor = PolicyActor(cfg) if cfg.policy is not None else ExpertActor(env, cfg.expert_noise)
     created = not cfg.root.exists()
-    ds, anomaly_types, start_index = _open_dataset(cfg)
+    ds, anomaly_types, start_index = _open_dataset(cfg, masks=bool(env.unwrapped.schedule.injectors))
+    masks = ANOMALY_MASK_KNOWN_KEY in ds.meta.features
     source = source or (f"policy {cfg.policy.pretrained_path}" if cfg.policy is not None else "scripted expert")
     n_success = n_saved = 0
     bar = tqdm(range(cfg.n_episodes), desc=f"recording {source}", unit="ep")
@@ -272,7 +304,7 @@ def record(cfg: RecordConfig, actor=None, source: str | None = None) -> Path:
             seed = cfg.seed + start_index + i
             if hasattr(actor, "seed"):
                 actor.seed(seed)
-            frames, meta = record_episode(env, actor, seed, anomaly_types)
+            frames, meta = record_episode(env, actor, seed, anomaly_types, masks)
             n_success += meta["success"]
             if meta["success"] or cfg.keep_failures:
                 try:
