@@ -1,7 +1,8 @@
 """One Rerun recording (.rrd) per episode: what the layer saw, scored and decided, step by step.
 
 Timelines `step` (control steps) and `sim_time` (step / fps). The blueprint puts the cameras on the
-left and, on the right, the score against its threshold, the alarm with the recovery stage and the
+left, each with the detector's anomaly map drawn over it on the frames that crossed the threshold
+(`camera/<cam>/anomaly_map`, docs/decisions/0027-anomaly-maps.md), and, on the right, the score against its threshold, the alarm with the recovery stage and the
 ground-truth label and the envelope's clamps, the policy's vs the executed action, the gripper before and after the filter,
 and the text event of every decision, so a person sees at a glance where and why it reacted.
 Written headless with `RecordingStream.save`: no viewer is spawned.
@@ -11,13 +12,19 @@ import math
 from datetime import timedelta
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from safety_layer.detector.scorer import AnomalyScorer
 from safety_layer.step_record import StepRecord
 
 CAMERA_ROOT = "camera"
+# Map values (in units of the nominal patches' high quantile) drawn transparent up to 1 and opaque from
+# HEAT_OPAQUE on: only patches rarer than the nominal ones show.
+HEAT_OPAQUE = 3.0
+HEAT_MAX_ALPHA = 0.75
 
 
 def camera_entity(camera_key: str) -> str:
@@ -25,8 +32,22 @@ def camera_entity(camera_key: str) -> str:
     return f"{CAMERA_ROOT}/{camera_key.rsplit('.', 1)[-1]}"
 
 
+def anomaly_map_entity(camera_key: str) -> str:
+    return f"{camera_entity(camera_key)}/anomaly_map"
+
+
+def heat_overlay(heat: np.ndarray) -> np.ndarray:
+    """A float (H, W) anomaly map as uint8 RGBA: inferno colours, alpha rising from 0 at 1 (a nominal
+    patch) to HEAT_MAX_ALPHA at HEAT_OPAQUE."""
+    level = np.clip((np.asarray(heat, np.float64) - 1.0) / (HEAT_OPAQUE - 1.0), 0.0, 1.0)
+    rgba = matplotlib.colormaps["inferno"](level)
+    rgba[..., 3] = level * HEAT_MAX_ALPHA
+    return (rgba * 255).round().astype(np.uint8)
+
+
 def make_blueprint(camera_keys: list[str]) -> rrb.Blueprint:
-    cameras = [rrb.Spatial2DView(origin=camera_entity(k), name=k.rsplit(".", 1)[-1]) for k in camera_keys]
+    cameras = [rrb.Spatial2DView(origin=camera_entity(k), name=f"{k.rsplit('.', 1)[-1]} (anomaly map on alarms)")
+               for k in camera_keys]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(*cameras, rrb.TextLogView(origin="events", name="decisions")),
@@ -47,13 +68,17 @@ def make_blueprint(camera_keys: list[str]) -> rrb.Blueprint:
 
 
 class EpisodeRecorder:
-    """Streams one episode into `path` (.rrd); call `log_step` per step and `close` at the end."""
+    """Streams one episode into `path` (.rrd); call `log_step` per step and `close` at the end. With a
+    `localizer` (the layer's detector), a frame whose score reached its threshold gets the anomaly maps
+    of its cameras, computed here after the layer has decided, off the scoring path."""
 
     def __init__(self, path: str | Path, camera_keys: list[str], action_names: list[str],
-                 application_id: str = "safety_layer", jpeg_quality: int = 85):
+                 application_id: str = "safety_layer", jpeg_quality: int = 85,
+                 localizer: AnomalyScorer | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.camera_keys, self.jpeg_quality = camera_keys, jpeg_quality
+        self.camera_keys, self.jpeg_quality, self.localizer = camera_keys, jpeg_quality, localizer
+        self._mapped: set[str] = set()
         self.rec = rr.RecordingStream(application_id, recording_id=self.path.stem)
         self.rec.save(self.path, default_blueprint=make_blueprint(camera_keys))
         static = {
@@ -79,6 +104,7 @@ class EpisodeRecorder:
         rec.set_time("sim_time", duration=timedelta(seconds=record.sim_time))
         for key, image in (frames or {}).items():
             rec.log(camera_entity(key), rr.Image(image).compress(jpeg_quality=self.jpeg_quality))
+        self._log_anomaly_maps(record, frames or {})
         if not math.isnan(record.score):
             rec.log("safety/score", rr.Scalars(record.score))
         for key, score in record.camera_scores.items():  # which camera raised it, with several
@@ -106,6 +132,18 @@ class EpisodeRecorder:
         warn = record.fail_safe is not None or record.stage or record.clamped
         level = rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO
         rec.log("events", rr.TextLog(text, level=level))
+
+    def _log_anomaly_maps(self, record: StepRecord, frames: dict[str, np.ndarray]) -> None:
+        """Overlays the maps of an alarmed frame (score >= threshold); clears the last ones otherwise."""
+        alarmed = not (math.isnan(record.score) or math.isnan(record.threshold)) and record.score >= record.threshold
+        maps = (self.localizer.anomaly_maps({k: v[None] for k, v in frames.items()})
+                if alarmed and self.localizer is not None and frames else {})
+        for key in self._mapped - set(maps):
+            self.rec.log(anomaly_map_entity(key), rr.Clear(recursive=False))
+        for key, heat in maps.items():
+            self.rec.log(anomaly_map_entity(key), rr.Image(heat_overlay(heat[0]), color_model="RGBA", draw_order=10.0))
+            self.rec.log(f"safety/map_peak/{key.rsplit('.', 1)[-1]}", rr.Scalars(float(heat[0].max())))
+        self._mapped = set(maps)
 
     def close(self) -> None:
         self.rec.flush()

@@ -117,7 +117,8 @@ class Condition:
         """Episode `ep`; `params` go to the feed (what a benchmark measured for this episode)."""
         cfg, output_dir, ladder = self.cfg, Path(self.cfg.output_dir), self.layer.monitor.ladder
         recorder = (EpisodeRecorder(output_dir / "rerun" / f"episode_{ep:03d}.rrd",
-                                    [k for k in cfg.env.features_map.values() if "image" in k], self.action_names)
+                                    [k for k in cfg.env.features_map.values() if "image" in k], self.action_names,
+                                    localizer=self.detector)
                     if cfg.rerun else None)
         frames = [] if cfg.videos and ep < cfg.max_videos else None
         if cfg.paired_episodes:
