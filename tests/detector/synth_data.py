@@ -14,9 +14,12 @@ TYPE_NAMES = ["camera_covered", "bowl_covered"]
 SIZE = 128
 
 
-def features(use_videos: bool) -> dict:
+def features(use_videos: bool, masks: bool = False) -> dict:
     cam = {"dtype": "video" if use_videos else "image", "shape": (SIZE, SIZE, 3), "names": ["height", "width", "channels"]}
-    return {
+    mask = {"dtype": "uint8", "shape": (SIZE, SIZE), "names": ["height", "width"]}
+    mask_features = {"safety.anomaly_mask.wrist": mask, "safety.anomaly_mask.scene": dict(mask),
+                     "safety.anomaly_mask_known": {"dtype": "bool", "shape": (1,), "names": None}}
+    return {**(mask_features if masks else {}),
         "observation.images.wrist": cam,
         "observation.images.scene": dict(cam),
         "observation.state": {"dtype": "float32", "shape": (14,), "names": None},
@@ -51,13 +54,14 @@ def add_occluder(rng: np.random.Generator, frame: np.ndarray, type_id: int, box:
 
 def make_synthetic_dataset(
     root: Path, n_episodes: int = 6, episode_len: int = 30, anomalous: bool = False,
-    use_videos: bool = False, seed: int = 0, repo_id: str = "local/synth",
+    use_videos: bool = False, seed: int = 0, repo_id: str = "local/synth", masks: bool = False,
 ):
-    """Writes a finalised LeRobotDataset; anomalous datasets alternate nominal and anomalous episodes."""
+    """Writes a finalised LeRobotDataset; anomalous datasets alternate nominal and anomalous episodes; with
+    `masks`, each frame holds the occluder's mask as the bowl recorder stores anomaly masks."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     rng = np.random.default_rng(seed)
-    ds = LeRobotDataset.create(repo_id, fps=10, features=features(use_videos), root=root, use_videos=use_videos)
+    ds = LeRobotDataset.create(repo_id, fps=10, features=features(use_videos, masks), root=root, use_videos=use_videos)
     for ep in range(n_episodes):
         start, velocity = rng.uniform(-0.1, 0.1, 2), rng.uniform(-0.15, 0.15, 2) / episode_len
         type_id = 1 + ep // 2 % len(TYPE_NAMES) if anomalous and ep % 2 == 1 else 0
@@ -70,7 +74,13 @@ def make_synthetic_dataset(
             active = type_id > 0 and t >= onset
             if active:
                 wrist = add_occluder(rng, wrist, type_id, box)
+            mask = np.zeros((SIZE, SIZE), np.uint8)
+            if active:
+                mask[box[0]:box[0] + box[2], box[1]:box[1] + box[3]] = 1
+            mask_values = {"safety.anomaly_mask.wrist": mask, "safety.anomaly_mask.scene": np.zeros_like(mask),
+                           "safety.anomaly_mask_known": np.array([True])}
             ds.add_frame({
+                **(mask_values if masks else {}),
                 "observation.images.wrist": wrist,
                 "observation.images.scene": nominal_frame(rng, pose * 0.3),
                 "observation.state": rng.normal(size=14).astype(np.float32),

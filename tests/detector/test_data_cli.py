@@ -1,4 +1,5 @@
 import json
+import sys
 from dataclasses import replace
 
 import draccus
@@ -105,12 +106,14 @@ def test_a_missing_local_dataset_root_names_the_flag_and_the_path_and_looks_noth
     ("--motion.lag=0", "--motion.lag=0: must be an integer >= 1"),
     ("--dataset.episodes=[0,-2]", "--dataset.episodes[1]=-2: must be an integer >= 0"),
 ])
-def test_counts_and_ranges_are_checked_before_any_dataset_is_read_naming_the_flag(arg, message):
+def test_counts_and_ranges_are_checked_before_any_dataset_is_read_naming_the_flag(arg, message, monkeypatch):
     from safety_layer.cli.train_detector import main
 
-    cfg = draccus.parse(TrainDetectorConfig, config_path="safety_layer/configs/detector/cpu-small.yaml", args=[arg])
+    preset = "--config_path=safety_layer/configs/detector/cpu-small.yaml"
+    cfg = draccus.parse(TrainDetectorConfig, args=[preset, arg])
+    monkeypatch.setattr(sys, "argv", ["safety-train-detector", preset, arg])
     with pytest.raises(SystemExit) as exited:  # the nominal dataset is not even given: the flag fails first
-        main(cfg)
+        main()
     assert message in str(exited.value) and str(exited.value).startswith("safety-train-detector: ")
     with pytest.raises(ValueError, match="must be|n must be <= m"):
         check_ranges(cfg)
