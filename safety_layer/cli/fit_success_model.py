@@ -36,6 +36,9 @@ class FitSuccessModelConfig:
     seed: int = 0
     state_key: str = "observation.state"
     success_key: str = "next.success"
+    # Count every episode as successful and read no outcome column: for teleoperated demos recorded with
+    # lerobot-record (which writes no `next.success`) where only successful episodes were kept.
+    all_episodes_successful: bool = False
 
 
 def check_inputs(cfg: FitSuccessModelConfig) -> None:
@@ -53,7 +56,8 @@ def fit(cfg: FitSuccessModelConfig) -> Path:
     check_inputs(cfg)
     model = SuccessModel.from_dataset(cfg.dataset.repo_id, cfg.dataset.root, cfg.ee_pos_state_indices,
                                       max_components=cfg.max_components, seed=cfg.seed,
-                                      state_key=cfg.state_key, success_key=cfg.success_key)
+                                      state_key=cfg.state_key,
+                                      success_key=None if cfg.all_episodes_successful else cfg.success_key)
     path = model.save(cfg.output_dir)
     logging.info("success model: %d components from %d/%d successful episodes -> %s\nBIC per k: %s",
                  model.n_components, model.metadata["n_successful"], model.metadata["n_episodes"], path,
@@ -78,10 +82,9 @@ def main() -> None:
     with one_line_input_errors("safety-fit-success-model"):
         cfg = parse_config()
     try:
-        check_inputs(cfg)
-    except ValueError as err:
+        fit(cfg)
+    except ValueError as err:  # bad flags or a dataset without the needed columns: one line, not a traceback
         raise SystemExit(f"safety-fit-success-model: error: {err}") from None
-    fit(cfg)
 
 
 if __name__ == "__main__":

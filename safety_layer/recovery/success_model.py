@@ -115,15 +115,18 @@ class SuccessModel:
         max_components: int = 6,
         seed: int = 0,
         state_key: str = "observation.state",
-        success_key: str = "next.success",
+        success_key: str | None = "next.success",
     ) -> "SuccessModel":
-        """Fits on each successful episode's first-frame EE position, read from the parquet columns only."""
+        """Fits on each successful episode's first-frame EE position, read from the parquet columns only.
+        `success_key=None`: every episode counts as successful (teleoperated demos kept only when they
+        succeeded, as lerobot-record writes no outcome column); the metadata records which it was."""
         starts, outcomes = load_start_poses(repo_id, root, ee_pos_state_indices, state_key, success_key)
         if not outcomes.any():
             raise ValueError(f"dataset {repo_id} at {root} has no successful episode ({success_key} never true)")
         model = cls.fit(starts[outcomes], max_components=max_components, seed=seed)
         model.metadata.update({"dataset": repo_id, "n_episodes": len(outcomes),
-                               "n_successful": int(outcomes.sum()),
+                               "n_successful": int(outcomes.sum()), "success_key": success_key,
+                               "all_episodes_successful": success_key is None,
                                "ee_pos_state_indices": list(ee_pos_state_indices)})
         return model
 
@@ -202,21 +205,27 @@ def load_start_poses(
     root: str | Path,
     ee_pos_state_indices: list[int],
     state_key: str = "observation.state",
-    success_key: str = "next.success",
+    success_key: str | None = "next.success",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Returns (start EE positions (E, D), episode succeeded (E,)) without decoding any video."""
+    """Returns (start EE positions (E, D), episode succeeded (E,)) without decoding any video;
+    `success_key=None` counts every episode as successful."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     dataset = LeRobotDataset(repo_id, root=root, download_videos=False)
-    missing = {state_key, success_key} - set(dataset.features)
-    if missing:
-        raise KeyError(f"dataset {repo_id} at {root} lacks {sorted(missing)}; it has {sorted(dataset.features)}")
-    table = dataset.hf_dataset.select_columns(["episode_index", "frame_index", state_key, success_key])
-    columns = table.with_format("numpy")[:]
+    if state_key not in dataset.features:
+        raise ValueError(f"dataset {repo_id} at {root} has no column {state_key!r}; it has {sorted(dataset.features)}")
+    if success_key is not None and success_key not in dataset.features:
+        raise ValueError(f"dataset {repo_id} at {root} has no column {success_key!r} (lerobot-record writes none); "
+                         "if every episode kept is a successful demonstration, pass "
+                         "--all_episodes_successful=true (success_key=None), else name the outcome column with "
+                         f"--success_key; it has {sorted(dataset.features)}")
+    keys = ["episode_index", "frame_index", state_key] + ([success_key] if success_key is not None else [])
+    columns = dataset.hf_dataset.select_columns(keys).with_format("numpy")[:]
     episodes = np.asarray(columns["episode_index"]).reshape(-1)
     frames = np.asarray(columns["frame_index"]).reshape(-1)
     states = np.asarray(columns[state_key], dtype=np.float64).reshape(len(episodes), -1)
-    success = np.asarray(columns[success_key]).reshape(len(episodes), -1).any(axis=1)
+    success = (np.ones(len(episodes), dtype=bool) if success_key is None
+               else np.asarray(columns[success_key]).reshape(len(episodes), -1).any(axis=1))
     episode_ids = np.unique(episodes)
     starts = np.empty((len(episode_ids), len(ee_pos_state_indices)))
     outcomes = np.zeros(len(episode_ids), dtype=bool)
