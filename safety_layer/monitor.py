@@ -19,9 +19,10 @@ from safety_layer.detector.scorer import AnomalyScorer
 from safety_layer.envelope import ActionEnvelope
 from safety_layer.gripper import GripperMajorityFilter
 from safety_layer.layer_config import SafetyLayerConfig
-from safety_layer.layout import ActionSpace, check_layout
+from safety_layer.layout import check_layout
 from safety_layer.observation_checks import detector_views, read_state
 from safety_layer.recovery.ladder import RecoveryLadder, Stage
+from safety_layer.recovery.motion import RecoveryMotion, default_recovery_motion
 from safety_layer.recovery.success_model import SuccessModel
 from safety_layer.stale_frames import StaleInputCheck
 from safety_layer.step_record import AlarmSource, Decision, FailSafe, Release, StepRecord
@@ -49,7 +50,10 @@ class SafetyMonitor:
         detector: AnomalyScorer | None = None,
         success_model: SuccessModel | None = None,
         on_policy_reset: Callable[[], None] | None = None,
+        recovery_motion: RecoveryMotion | None = None,
     ):
+        """`recovery_motion`: how the ladder's motions become actions (`safety_layer.recovery.motion`;
+        default: by the layout's action space)."""
         if config.detection and detector is None:
             raise ValueError("safety detection is on but no detector was given: pass --detector.path=DIR "
                              "or run with --safety=false")
@@ -57,6 +61,7 @@ class SafetyMonitor:
         self.config, self.detector = config, detector
         self.layout = config.layout
         self.on_policy_reset = on_policy_reset
+        self.recovery_motion = recovery_motion or default_recovery_motion(config.layout)
         self.gripper = GripperMajorityFilter.from_config(config.gripper)
         self.envelope = ActionEnvelope(config.envelope, config.layout)
         self.ladder = (RecoveryLadder(config.recovery, config.layout, success_model)
@@ -143,7 +148,7 @@ class SafetyMonitor:
         self._measured = state
         if self.ladder is None:
             return None
-        ee_pos = state[self.layout.ee_pos_state_indices]
+        ee_pos = self.recovery_motion.position(state)
         # The level this frame is judged against (logged as the threshold, so the timeline shows why the
         # layer acted): the start level while nothing has moved yet, else the alarm threshold.
         alarm_level = float(self.detector.threshold)
@@ -311,11 +316,8 @@ class SafetyMonitor:
             pass
         elif self._ladder_translation is not None:
             record.decision = Decision.RECOVERY_MOTION
-            if self.layout.action_space == ActionSpace.ABSOLUTE_JOINT:  # no EE motion can be commanded
-                record.event = f"{record.event or record.stage.name}; joint targets: recovery motion held still"
-            else:
-                executed[self.layout.translation_action_indices] += self._ladder_translation
-                record.event = record.event or f"{record.stage.name}: recovery motion"
+            executed = self.recovery_motion.command(executed, self._ladder_translation, self._measured)
+            record.event = self.recovery_motion.event(record.event, record.stage.name)
         elif self._pause_left is not None:
             executed = self._release_pause_step(record)
         elif policy_action is None:

@@ -112,9 +112,6 @@ class RecoveryLadder:
         self._move_steps_left = 0
         self._hold_steps_left = 0
         self._returning = False  # the stage cleared; moving to a start pose before handing back
-        # This step's decision: a robot loop that executes the motion itself reads it (joint targets,
-        # docs/decisions/0026-rollout-integration.md).
-        self.last_decision: LadderDecision | None = None
 
     @property
     def active(self) -> bool:
@@ -169,10 +166,7 @@ class RecoveryLadder:
         return np.clip(error, -bound, bound)
 
     def step(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
-        self.last_decision = self._step(np.asarray(ee_pos, dtype=np.float64), alarm)
-        return self.last_decision
-
-    def _step(self, ee_pos: np.ndarray, alarm: bool) -> LadderDecision:
+        ee_pos = np.asarray(ee_pos, dtype=np.float64)
         if self.stage == Stage.GIVE_UP:
             return self._given_up(ee_pos, alarm)
         if self.stage == Stage.NONE:

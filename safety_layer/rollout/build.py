@@ -8,7 +8,9 @@ from lerobot.rollout.context import RolloutContext
 from safety_layer.detector.scorer import AnomalyScorer
 from safety_layer.evaluation.preset import resolve_preset
 from safety_layer.layer_config import SafetyLayerConfig
+from safety_layer.layout import ActionSpace
 from safety_layer.monitor import SafetyMonitor
+from safety_layer.recovery.motion import JointTargetStep
 from safety_layer.recovery.success_model import SuccessModel
 from safety_layer.rollout.config import SafetyRolloutConfig
 from safety_layer.rollout.events import EVENTS_FILENAME, SafetyEventLog
@@ -61,13 +63,21 @@ def check_robot_fits(io: RobotIO, layer_cfg: SafetyLayerConfig, preset: str) -> 
                          f"{list(io.state_keys)}; write a preset for this robot's layout")
 
 
+def rollout_monitor(layer_cfg: SafetyLayerConfig, detector: AnomalyScorer | None,
+                    success_model: SuccessModel | None) -> SafetyMonitor:
+    """The monitor for a robot: with joint targets the preset's `ee_pos_state_indices` name the joints,
+    so the ladder moves in joint space (docs/decisions/0026-rollout-integration.md)."""
+    motion = JointTargetStep(layer_cfg.layout) if layer_cfg.layout.action_space == ActionSpace.ABSOLUTE_JOINT else None
+    return SafetyMonitor(layer_cfg, detector, success_model, recovery_motion=motion)
+
+
 def install_guard(ctx: RolloutContext, layer_cfg: SafetyLayerConfig, detector: AnomalyScorer,
                   success_model: SuccessModel | None, cfg: SafetyRolloutConfig) -> RolloutGuard:
     """Builds the guard on the context's robot and puts it between every strategy and the robot."""
     robot = ctx.hardware.robot_wrapper
     io = RobotIO.from_features(robot.observation_features, robot.action_features)
     check_robot_fits(io, layer_cfg, cfg.safety.preset or cfg.robot.type)
-    monitor = SafetyMonitor(layer_cfg, detector, success_model)
+    monitor = rollout_monitor(layer_cfg, detector, success_model)
     guard = RolloutGuard(monitor, io, on_policy_reset=ctx.policy.inference.reset)
     events_path = cfg.safety.events_path
     if events_path is None and ctx.data.dataset is None:

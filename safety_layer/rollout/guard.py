@@ -20,10 +20,9 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from safety_layer.layout import ActionSpace
 from safety_layer.monitor import NoSafeHoldError, SafetyMonitor
 from safety_layer.recovery.ladder import Stage
-from safety_layer.step_record import Decision, StepRecord
+from safety_layer.step_record import StepRecord
 
 logger = logging.getLogger(__name__)
 
@@ -90,7 +89,6 @@ class RolloutGuard:
         monitor.on_policy_reset = self._reset_policy
         self._judge = ThreadPoolExecutor(1, thread_name_prefix="safety-rollout-judge")
         self._pending: Future | None = None
-        self._state: np.ndarray | None = None
         self._ack = threading.Event()
         self.awaiting_ack = False
         self.listeners: list[GuardListener] = []
@@ -108,10 +106,7 @@ class RolloutGuard:
             self.monitor.decide(None)
         if self._ack.is_set():
             self._acknowledged()
-        observation = self.io.observation(raw_observation)
-        state = observation.get(STATE_KEY)
-        self._state = None if state is None else state.numpy().astype(np.float64).reshape(-1)
-        self._pending = self._judge.submit(self.monitor.observe, observation)
+        self._pending = self._judge.submit(self.monitor.observe, self.io.observation(raw_observation))
         self.guard_s += time.perf_counter() - start
 
     @property
@@ -131,25 +126,10 @@ class RolloutGuard:
             self.guard_s += time.perf_counter() - start
             return None
         record = self.monitor.records[-1]
-        if record.decision == Decision.RECOVERY_MOTION and self.monitor.layout.action_space == ActionSpace.ABSOLUTE_JOINT:
-            decided = self._joint_recovery(decided, record)
         self.ticks += 1
         self._notify(record)
         self.guard_s += time.perf_counter() - start
         return self.io.action_dict(decided)
-
-    def _joint_recovery(self, held: torch.Tensor, record: StepRecord) -> torch.Tensor:
-        """The ladder's motion as joint targets: its positions are the joints the layout names
-        (`ee_pos_state_indices`), so a target is the measured joints plus its bounded step, then the
-        envelope again (docs/decisions/0026-rollout-integration.md)."""
-        motion = self.monitor.ladder.last_decision.translation
-        layout = self.monitor.layout
-        executed = held.reshape(-1).numpy().copy()
-        executed[layout.translation_action_indices] = self._state[layout.ee_pos_state_indices] + motion
-        executed, clamped = self.monitor.envelope.apply(executed, self._state)
-        record.clamped, record.executed_action = clamped, executed.tolist()
-        record.event = f"{record.stage.name}: joint-space recovery motion"
-        return torch.from_numpy(executed)[None]
 
     # ---- events and the operator -------------------------------------------------------------
     def summary(self) -> str:

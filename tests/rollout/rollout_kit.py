@@ -10,7 +10,7 @@ from lerobot_robot_bowl_sim import MOTOR_KEYS, BowlSim, BowlSimConfig
 from safety_layer.detector.debounce import NofMDebounce
 from safety_layer.detector.scorer import AnomalyScorer
 from safety_layer.evaluation.preset import resolve_preset
-from safety_layer.monitor import SafetyMonitor
+from safety_layer.rollout.build import rollout_monitor
 from safety_layer.rollout.guard import RobotIO, RolloutGuard
 from safety_layer.rollout.guarded_robot import GuardedRobot
 
@@ -85,7 +85,7 @@ def layer_config(*overrides: str):
 def guarded(robot: RecordingSim, scorer: AnomalyScorer, *overrides: str,
             on_policy_reset=None) -> GuardedRobot:
     io = RobotIO.from_features(robot.observation_features, robot.action_features)
-    guard = RolloutGuard(SafetyMonitor(layer_config(*overrides), scorer), io, on_policy_reset=on_policy_reset)
+    guard = RolloutGuard(rollout_monitor(layer_config(*overrides), scorer, None), io, on_policy_reset=on_policy_reset)
     return GuardedRobot(ThreadSafeRobot(robot), guard)
 
 

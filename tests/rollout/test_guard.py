@@ -19,7 +19,7 @@ def tick(wrapper, policy=drift_policy, corrupt_action=None):
     action = policy(observation)
     if corrupt_action is not None:
         action = corrupt_action(action)
-    measured = wrapper.guard._state
+    measured = np.array([float(observation.get(k, np.nan)) for k in wrapper.guard.io.state_keys])  # as read
     sent = wrapper.send_action(action)
     return measured, sent, wrapper.guard.monitor.records[-1]
 
