@@ -58,6 +58,22 @@ def test_bench_env_reports_steps_per_second(capsys):
     assert float(lines[0].rsplit(":", 1)[1]) > 0
 
 
+def test_bench_env_door_reports_camera_and_state_only_steps_per_second(capsys):
+    pytest.importorskip("lerobot_env_door")
+    import bench_env
+
+    cores = os.sched_getaffinity(0)
+    try:
+        bench_env.main(["--env.type=door", "--steps=3", "--image_size=32"])
+    finally:
+        os.sched_setaffinity(0, cores)  # the bench pins itself to one core
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines] == [
+        "steps/s on one core, door, physics + wrist and scene cameras at 32x32",
+        "steps/s on one core, door, state only (obs_type=state, no rendering)", "rendering share of a step"]
+    assert float(lines[0].rsplit(":", 1)[1]) > 0 and float(lines[1].rsplit(":", 1)[1]) > 0
+
+
 def test_bench_detector_times_scoring_and_the_bank(tmp_path, capsys):
     pytest.importorskip("faiss")
     import bench_detector
