@@ -13,6 +13,10 @@ from lerobot_env_bowl.constants import BOWL_COLOURS
 
 HOLD = np.zeros(7)
 ONSET, DURATION, STEPS = 0.5, 1.0, 20  # control at 10 Hz: active for steps 5..14
+# The bowl's own injectors: the registry is shared, and other scenes' packages (the door's) register theirs
+# in it too when their tests are collected in the same run.
+BOWL_INJECTORS = {name: cls for name, cls in available_injectors().items()
+                  if cls.__module__.startswith("lerobot_env_bowl")}
 
 
 def rollout(env, seed):
@@ -25,9 +29,9 @@ def rollout(env, seed):
     return frames, labels
 
 
-@pytest.mark.parametrize("name", sorted(available_injectors()))
+@pytest.mark.parametrize("name", sorted(BOWL_INJECTORS))
 def test_injector_changes_images_when_and_where_it_says(make_bowl_env, name):
-    cls = available_injectors()[name]
+    cls = BOWL_INJECTORS[name]
     spec = [{"type": name, "onset": ONSET, "at_start": 0.0, "duration": DURATION}]
     nominal, _ = rollout(make_bowl_env(), seed=21)
     injected, labels = rollout(make_bowl_env(anomalies=spec), seed=21)
@@ -50,7 +54,7 @@ def test_suites_load_and_draw_their_injectors(make_bowl_env):
     paper = AnomalySchedule.from_spec("paper")
     assert set(paper.names) == {"camera_covered", "bowl_covered", "bowl_removed", "bowl_upside_down",
                                 "bowl_shaken", "bowl_moved", "motion_blur"}
-    assert set(AnomalySchedule.from_spec("all").names) == set(available_injectors())
+    assert set(AnomalySchedule.from_spec("all").names) == set(BOWL_INJECTORS)
     env = make_bowl_env(anomalies="paper")
     drawn = set()
     for seed in range(25):
@@ -59,6 +63,15 @@ def test_suites_load_and_draw_their_injectors(make_bowl_env):
         assert 0.0 <= inj.onset_s <= 3.0 and 5.0 <= inj.duration_s <= 8.0 or inj.name == "bowl_moved"
         drawn.add(inj.name)
     assert len(drawn) >= 5
+
+
+def test_a_persistent_anomaly_is_never_removed(make_bowl_env):
+    env = make_bowl_env(anomalies="persistent")
+    for seed in range(5):
+        env.reset(seed=seed)
+        inj = env.schedule.current
+        assert inj.duration_s == float("inf") and not inj.is_active(inj.onset_s - 0.5)
+        assert inj.is_active(inj.onset_s) and inj.is_active(inj.onset_s + 1e6)
 
 
 def test_approach_radius_brings_a_late_onset_forward_to_the_approach(make_bowl_env):
@@ -123,7 +136,7 @@ def test_custom_injector_by_name(make_bowl_env):
     np.testing.assert_array_equal(obs["pixels"]["wrist"], 255 - clean["pixels"]["wrist"])
 
 
-@pytest.mark.parametrize("name", sorted(available_injectors()))
+@pytest.mark.parametrize("name", sorted(BOWL_INJECTORS))
 def test_an_episode_cut_short_by_termination_leaves_the_next_one_untouched(make_bowl_env, name):
     """An episode that ends while its injector is active (the apple dropped mid-anomaly) must not leak
     into the next: a reused env gives the same frames as a fresh one for the next seed."""
@@ -142,9 +155,9 @@ def test_an_episode_cut_short_by_termination_leaves_the_next_one_untouched(make_
             assert np.array_equal(a[cam], b[cam]), f"{name} from the last episode changed {cam} at step {t}"
 
 
-@pytest.mark.parametrize("name", sorted(n for n, cls in available_injectors().items() if not cls.image_space))
+@pytest.mark.parametrize("name", sorted(n for n, cls in BOWL_INJECTORS.items() if not cls.image_space))
 def test_an_anomaly_present_at_the_start_shows_in_the_first_frame(make_bowl_env, name):
-    cls = available_injectors()[name]
+    cls = BOWL_INJECTORS[name]
     nominal, _ = make_bowl_env().reset(seed=21)
     injected, info = make_bowl_env(anomalies=[{"type": name, "at_start": 1.0}]).reset(seed=21)
     assert info["anomaly"] and info["anomaly_type"] == name
@@ -214,7 +227,7 @@ def test_a_localised_injectors_masks_cover_the_pixels_it_changes(make_bowl_env, 
     for cam, mask in masks.items():
         assert mask.shape == (64, 64) and mask.dtype == bool
         changed = np.any(nominal["pixels"][cam] != injected["pixels"][cam], axis=-1)
-        if cam in available_injectors()[name].cameras:
+        if cam in BOWL_INJECTORS[name].cameras:
             assert mask.sum() >= 20, f"{name}'s {cam} mask is (nearly) empty"
         if mask.any():  # its pixels are ones the anomaly changed (shadows and reflections change a few more)
             assert changed[mask].mean() > 0.9, cam
@@ -224,7 +237,7 @@ def test_a_localised_injectors_masks_cover_the_pixels_it_changes(make_bowl_env, 
         assert not masks["scene"].any()
 
 
-@pytest.mark.parametrize("name", sorted(set(available_injectors()) - set(LOCALISED)))
+@pytest.mark.parametrize("name", sorted(set(BOWL_INJECTORS) - set(LOCALISED)))
 def test_an_injector_that_cannot_localise_its_anomaly_reports_no_masks(make_bowl_env, name):
     env = make_bowl_env(image_size=32, anomalies=[{"type": name, "at_start": 1.0, "duration": 5.0}])
     env.reset(seed=4)

@@ -156,6 +156,14 @@ def _non_negative(value, what: str, unit: str) -> float:
     return float(value)
 
 
+def _draw(rng: np.random.Generator, interval: tuple[float, float]) -> float:
+    """Uniform in [low, high]; a fixed value (`duration: .inf` included, which `uniform` overflows on) as it
+    is. Both draw from `rng` once, so a fixed value keeps the episode's later draws where they were."""
+    low, high = interval
+    value = float(rng.uniform(0.0, 1.0))
+    return low if low == high else low + value * (high - low)
+
+
 class AnomalyInjector:
     """Base class. Timing as in the paper: at the start (probability `at_start`) or during the episode
     (onset drawn from `onset`), lasting `duration` seconds, after which the scene is restored.
@@ -186,8 +194,8 @@ class AnomalyInjector:
 
     def sample(self, rng: np.random.Generator, ctx: SceneContext) -> None:
         """Draws this episode's timing; subclasses draw their own parameters too."""
-        self.onset_s = 0.0 if rng.random() < self.at_start else float(rng.uniform(*self.onset_range))
-        self.duration_s = float(rng.uniform(*self.duration_range))
+        self.onset_s = 0.0 if rng.random() < self.at_start else _draw(rng, self.onset_range)
+        self.duration_s = _draw(rng, self.duration_range)
 
     def is_active(self, t: float) -> bool:
         return self.onset_s <= t + 1e-9 < self.onset_s + self.duration_s

@@ -1,6 +1,5 @@
-# `paper` with anomalies that are never removed within an episode (duration 1e6 s; `.inf` would be the
-# natural spelling, but the bowl base class draws it with rng.uniform(inf, inf), which raises): no
-# recovery is possible by waiting, so a layer can at best stop safely. A displaced door is a pose change,
+# `paper` with anomalies that are never removed within an episode (duration .inf): no recovery is possible
+# by waiting, so a layer can at best stop safely. A displaced door is a pose change,
 # persistent in `paper` already.
 description: The paper's door anomaly kinds, never removed
 nominal_fraction: 0.0
@@ -8,7 +7,7 @@ imports: [lerobot_env_door.anomalies]
 timing:
   onset: [0.2, 0.8]
   at_start: 0.3
-  duration: 1000000.0
+  duration: .inf
   approach_radius: 0.12
 injectors:
   handle_occluded: {}
