@@ -131,7 +131,7 @@ def run_cli(monkeypatch, *args) -> str:
     (["--env.fps=0"], "--env.fps=0"),
     (["--env.image_size=100000"], "--env.image_size=100000"),
     (["--env.episode_length=0"], "--env.episode_length=0"),
-    (["--anomalies=papr"], "not a suite ['all', 'paper'"),
+    (["--anomalies=papr"], "not a suite ['all', 'anytime', 'paper'"),
     (["--policy.path=does/not/exist"], "--policy.path=does/not/exist"),
 ])
 def test_bowl_record_refuses_bad_flags_before_recording(monkeypatch, tmp_path, no_hub, args, expected):

@@ -15,12 +15,12 @@ import json
 import logging
 import math
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from draccus.utils import ParsingError
 from lerobot.configs import parser
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.video import RGBEncoderConfig
@@ -33,6 +33,7 @@ from lerobot_env_bowl.configuration_bowl import BowlEnvConfig
 from lerobot_env_bowl.constants import ACTION_NAMES, CAMERAS, STATE_NAMES, SUCCESS_KEY
 from lerobot_env_bowl.env import BowlEnv
 from lerobot_env_bowl.expert import ScriptedExpert
+from safety_layer.cli.input_errors import one_line_input_errors
 from safety_layer.labels import (
     ANOMALY_KEY,
     ANOMALY_MASK_KNOWN_KEY,
@@ -282,6 +283,42 @@ class ExpertActor:
         return self.expert.act(observation)
 
 
+def write_episodes(cfg: RecordConfig, ds: LeRobotDataset, env, episode: Callable[[int], tuple[list[dict], dict]],
+                   anomaly_types: list[str], start_index: int, created: bool, source: str,
+                   episodes_file: str = EPISODES_FILE) -> None:
+    """Runs `cfg.n_episodes` episodes (`episode(seed)` -> frames and metadata) into `ds`, keeping failures
+    only with `--keep_failures`, each episode's metadata a JSON line of `episodes_file`. A failed write
+    discards only the unfinished episode; a root this call created and left empty is removed. Shared by
+    every scene's recorder."""
+    n_success = n_saved = 0
+    bar = tqdm(range(cfg.n_episodes), desc=f"recording {source}", unit="ep")
+    try:
+        for i in bar:
+            frames, meta = episode(cfg.seed + start_index + i)
+            n_success += meta["success"]
+            if meta["success"] or cfg.keep_failures:
+                try:
+                    for frame in frames:
+                        ds.add_frame(frame)
+                    ds.save_episode()
+                except BaseException:
+                    ds.clear_episode_buffer()
+                    raise
+                meta["episode_index"] = ds.meta.total_episodes - 1
+                with open(cfg.root / episodes_file, "a") as f:
+                    f.write(json.dumps(meta) + "\n")
+                (cfg.root / ANOMALY_TYPES_FILE).write_text(json.dumps(anomaly_types))
+                n_saved += 1
+            bar.set_postfix(success=f"{n_success / (i + 1):.0%}", saved=n_saved)
+    finally:
+        ds.finalize()
+        env.close()
+        if created and ds.meta.total_episodes == 0:
+            shutil.rmtree(cfg.root)  # nothing was written: leave no half-made root behind
+    print(f"{source}: {n_success}/{cfg.n_episodes} successful; {n_saved} episodes written to {cfg.root} "
+          f"({ds.meta.total_episodes} in total)")
+
+
 def record(cfg: RecordConfig, actor=None, source: str | None = None) -> Path:
     """Records `cfg.n_episodes` episodes of `actor` (default: `--policy.path`'s policy, else the scripted
     expert). An actor has `reset()` and `act(observation, task)`, and `seed(episode_seed)` if it needs
@@ -297,36 +334,12 @@ def record(cfg: RecordConfig, actor=None, source: str | None = None) -> Path:
     ds, anomaly_types, start_index = _open_dataset(cfg, masks=bool(env.unwrapped.schedule.injectors))
     masks = ANOMALY_MASK_KNOWN_KEY in ds.meta.features
     source = source or (f"policy {cfg.policy.pretrained_path}" if cfg.policy is not None else "scripted expert")
-    n_success = n_saved = 0
-    bar = tqdm(range(cfg.n_episodes), desc=f"recording {source}", unit="ep")
-    try:
-        for i in bar:
-            seed = cfg.seed + start_index + i
-            if hasattr(actor, "seed"):
-                actor.seed(seed)
-            frames, meta = record_episode(env, actor, seed, anomaly_types, masks)
-            n_success += meta["success"]
-            if meta["success"] or cfg.keep_failures:
-                try:
-                    for frame in frames:
-                        ds.add_frame(frame)
-                    ds.save_episode()
-                except BaseException:
-                    ds.clear_episode_buffer()
-                    raise
-                meta["episode_index"] = ds.meta.total_episodes - 1
-                with open(cfg.root / EPISODES_FILE, "a") as f:
-                    f.write(json.dumps(meta) + "\n")
-                (cfg.root / ANOMALY_TYPES_FILE).write_text(json.dumps(anomaly_types))
-                n_saved += 1
-            bar.set_postfix(success=f"{n_success / (i + 1):.0%}", saved=n_saved)
-    finally:
-        ds.finalize()
-        env.close()
-        if created and ds.meta.total_episodes == 0:
-            shutil.rmtree(cfg.root)  # nothing was written: leave no half-made root behind
-    print(f"{source}: {n_success}/{cfg.n_episodes} successful; {n_saved} episodes written to {cfg.root} "
-          f"({ds.meta.total_episodes} in total)")
+    def episode(seed: int) -> tuple[list[dict], dict]:
+        if hasattr(actor, "seed"):
+            actor.seed(seed)
+        return record_episode(env, actor, seed, anomaly_types, masks)
+
+    write_episodes(cfg, ds, env, episode, anomaly_types, start_index, created, source)
     return cfg.root
 
 
@@ -339,23 +352,14 @@ def record_main(cfg: RecordConfig) -> Path:
     return record(cfg)
 
 
-def _input_error(error: ParsingError) -> BaseException:
-    """What a config's `__post_init__` raised, under draccus' "Couldn't instantiate" wrappers."""
-    while isinstance(error, ParsingError) and error.__cause__ is not None:
-        error = error.__cause__
-    return error
-
-
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
     import av
 
     av.logging.set_level(av.logging.ERROR)  # PyAV's per-file muxer notes would drown the progress bar
     register_third_party_plugins()
-    try:
+    with one_line_input_errors("bowl-record"):
         record_main()
-    except ParsingError as e:  # a bad flag value: one line naming it, not draccus' traceback
-        raise SystemExit(f"bowl-record: error: {_input_error(e)}") from None
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ handle estimate as `observation.environment_state`) and its per-episode metadata
 
 import json
 import logging
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,8 +19,7 @@ import numpy as np
 from lerobot.configs import parser
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.import_utils import register_third_party_plugins
-from lerobot_env_bowl.record import PolicyActor, RecordConfig, _input_error, check_root
-from tqdm import tqdm
+from lerobot_env_bowl.record import PolicyActor, RecordConfig, check_root, write_episodes
 
 from lerobot_env_door.anomalies import door_schedule
 from lerobot_env_door.configuration_door import DoorEnvConfig
@@ -33,6 +31,7 @@ from lerobot_env_door.constants import (
     SUCCESS_KEY,
 )
 from lerobot_env_door.expert import ScriptedExpert
+from safety_layer.cli.input_errors import one_line_input_errors
 from safety_layer.labels import ANOMALY_KEY, ANOMALY_TYPE_KEY, ANOMALY_TYPES_FILE
 
 EPISODES_FILE = "meta/door_episodes.jsonl"
@@ -156,37 +155,14 @@ def record(cfg: DoorRecordConfig, actor=None) -> Path:
     actor = actor or (DoorPolicyActor(cfg) if cfg.policy is not None else ExpertActor(cfg.expert_noise))
     created = not cfg.root.exists()
     ds, anomaly_types, start_index = _open_dataset(cfg)
-    n_success = n_saved = 0
-    bar = tqdm(range(cfg.n_episodes), desc="recording", unit="ep")
-    try:
-        for i in bar:
-            seed = cfg.seed + start_index + i
-            if isinstance(actor, ExpertActor):
-                actor.seed(seed)
-            frames, meta = record_episode(env, actor, seed, anomaly_types)
-            n_success += meta["success"]
-            if not (meta["success"] or cfg.keep_failures):
-                continue
-            try:
-                for frame in frames:
-                    ds.add_frame(frame)
-                ds.save_episode()
-            except BaseException:
-                ds.clear_episode_buffer()
-                raise
-            meta["episode_index"] = ds.meta.total_episodes - 1
-            with open(cfg.root / EPISODES_FILE, "a") as f:
-                f.write(json.dumps(meta) + "\n")
-            (cfg.root / ANOMALY_TYPES_FILE).write_text(json.dumps(anomaly_types))
-            n_saved += 1
-            bar.set_postfix(success=f"{n_success / (i + 1):.0%}", saved=n_saved)
-    finally:
-        ds.finalize()
-        env.close()
-        if created and ds.meta.total_episodes == 0:
-            shutil.rmtree(cfg.root)  # nothing was written: leave no half-made root behind
-    print(f"{n_success}/{cfg.n_episodes} successful; {n_saved} episodes written to {cfg.root} "
-          f"({ds.meta.total_episodes} in total)")
+
+    def episode(seed: int) -> tuple[list[dict], dict]:
+        if isinstance(actor, ExpertActor):
+            actor.seed(seed)
+        return record_episode(env, actor, seed, anomaly_types)
+
+    source = f"policy {cfg.policy.pretrained_path}" if cfg.policy is not None else "scripted expert"
+    write_episodes(cfg, ds, env, episode, anomaly_types, start_index, created, source, EPISODES_FILE)
     return cfg.root
 
 
@@ -200,14 +176,10 @@ def record_main(cfg: DoorRecordConfig) -> Path:
 
 
 def main() -> None:
-    from draccus.utils import ParsingError
-
     logging.basicConfig(level=logging.INFO)
     register_third_party_plugins()
-    try:
+    with one_line_input_errors("door-record"):
         record_main()
-    except ParsingError as e:  # a bad flag value: one line naming it, not draccus' traceback
-        raise SystemExit(f"door-record: error: {_input_error(e)}") from None
 
 
 if __name__ == "__main__":
