@@ -6,15 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from eval_kit import EVAL, NEVER_ALARMS
 
 TESTS = Path(__file__).resolve().parents[1]
-EVAL = TESTS.parent / "eval"
 for folder in (EVAL, TESTS / "detector", TESTS / "policy"):
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
-
-# A detector threshold no frame reaches: the layer never alarms, so every timed step runs the policy.
-NEVER_ALARMS = 1e9
 
 
 @pytest.fixture(scope="session")

@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import NEVER_ALARMS
+from eval_kit import NEVER_ALARMS
 
 pytest.importorskip("lerobot_env_bowl")
 

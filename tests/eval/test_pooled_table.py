@@ -4,7 +4,7 @@ comparisons recompute from the per-episode outcomes to the numbers the results i
 import re
 
 import pytest
-from conftest import EVAL
+from eval_kit import EVAL
 
 RESULTS = EVAL / "results"
 

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import EVAL
+from eval_kit import EVAL
 
 pytest.importorskip("lerobot_env_bowl")
 REPO = EVAL.parent

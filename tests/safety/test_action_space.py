@@ -4,7 +4,7 @@ a toy arm whose actions are absolute targets (no MuJoCo), and the relative bowl-
 import numpy as np
 import pytest
 import torch
-from conftest import BrightnessScorer
+from brightness_scorer import BrightnessScorer
 
 from safety_layer.envelope import EnvelopeConfig
 from safety_layer.gripper import GripperFilterConfig

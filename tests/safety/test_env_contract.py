@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import BrightnessScorer
+from brightness_scorer import BrightnessScorer
 from reach_kit import LAYOUT, ReachEnv, make_policy, make_processors
 
 from safety_layer.evaluation import env_contract

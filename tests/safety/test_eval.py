@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import BrightnessScorer
+from brightness_scorer import BrightnessScorer
 from reach_kit import ENV_TYPE, save_checkpoint
 
 from safety_layer.cli.eval import check_policy_path, parse_config

@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import BrightnessScorer
+from brightness_scorer import BrightnessScorer
 from test_eval import covered_wrist_threshold, reach_detector, reach_frames, rrd_entities, run_cli
 
 

@@ -2,7 +2,7 @@
 resuming on its own once the alarm clears is an explicit opt-in."""
 
 import pytest
-from conftest import BrightnessScorer
+from brightness_scorer import BrightnessScorer
 from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
 from safety_layer.evaluation.metrics import episode_metrics

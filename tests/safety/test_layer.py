@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from conftest import BrightnessScorer
+from brightness_scorer import BrightnessScorer
 from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
 
 from safety_layer.detector import MultiCameraDetector

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from conftest import BrightnessScorer
+from brightness_scorer import BrightnessScorer
 from lerobot.processor import PolicyProcessorPipeline
 from lerobot.utils.constants import ACTION
 from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processors
