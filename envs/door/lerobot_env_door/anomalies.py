@@ -9,6 +9,7 @@ plus the door layout). The bowl's scene-agnostic injectors apply unchanged: imag
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
@@ -78,7 +79,7 @@ class HandleOccluded(DoorInjector):
         ctx.set_body("towel", scene.PARKED_POS)
 
 
-class DoorDisplaced(DoorInjector):
+class DoorDisplaced(DoorInjector, ABC):
     """The door (its frame, with the hinge) glides to another pose over `duration` and stays there, like
     the bowl's `bowl_moved`: the label covers the motion; afterwards the handle is not where the
     perception last saw it. The pose is always nearer the robot, which may be outside the nominal range:
@@ -91,9 +92,9 @@ class DoorDisplaced(DoorInjector):
         timing.setdefault("duration", (1.0, 2.0))
         super().__init__(**timing)
 
+    @abstractmethod
     def destination(self, ctx: DoorSceneContext) -> tuple[np.ndarray, float]:
         """Where the frame goes (position, yaw), from `self.origin`."""
-        raise NotImplementedError
 
     def on_start(self, ctx):
         self.origin = (ctx.body_pos("door_frame"), ctx.layout.frame_yaw)
