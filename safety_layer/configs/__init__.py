@@ -1,5 +1,6 @@
 """The YAML presets shipped with the package: layer presets (`safety/`), detector recipes (`detector/`),
-lerobot-train recipes (`policy/`), safety-eval recipes (`eval/`) and safety-bench protocols (`bench/`).
+lerobot-train recipes (`policy/`), safety-eval recipes (`eval/`), safety-bench protocols (`bench/`) and
+safety-demo schedules (`demo/`).
 
 They are package data, found through `importlib.resources`, so a command finds them from any working
 directory and from an installed wheel. A command that takes a preset accepts either a path to a YAML
@@ -9,7 +10,7 @@ file or the name of a shipped one (`bowl`, `cpu-small`, `octo-cpu-small.yaml`).
 from importlib.resources import files
 from pathlib import Path
 
-KINDS = ("safety", "detector", "policy", "eval", "bench")
+KINDS = ("safety", "detector", "policy", "eval", "bench", "demo")
 
 
 def preset_dir(kind: str) -> Path:

@@ -1,4 +1,5 @@
-"""safety-demo orchestration: each step reads what the one before wrote, finished steps are cached."""
+"""safety-demo orchestration: each step reads what the one before wrote, finished steps are cached, and
+the end names the instructive episodes of its bench run with the commands that open them."""
 
 import json
 from pathlib import Path
@@ -7,80 +8,160 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from safety_layer.cli import demo
+from safety_layer.cli.demo import parse_config
 from safety_layer.configs import preset_dir
+from safety_layer.demo import pipeline
+from safety_layer.demo.config import DemoConfig
+from safety_layer.demo.instructive import pick_instructive
+from safety_layer.demo.table import demo_table
 from safety_layer.detector.splits import split_episodes
+from safety_layer.evaluation.bench.protocol import load_protocol
+from safety_layer.evaluation.bench.report import write_report
+
+UNSAFE = ["wrong_bowl", "table", "fell_off_table"]
 
 
-def fake_eval_info(condition_pc: float) -> dict:
-    return {"overall": {"pc_success": condition_pc, "pc_success_ci95": [0.0, 100.0], "n_episodes": 2},
-            "safety": {"enabled": False, "anomalies": None}, "per_episode": []}
+def episode(seed: int, success: bool, outcome: str = "", anomalous: bool = False, alarm: int | None = None,
+            stages: list[str] | None = None, false_onsets: int = 0) -> dict:
+    return {"seed": seed, "success": success, "outcome": outcome or ("success" if success else "table"),
+            "steps": 40, "gt_anomalous": anomalous, "gt_onset_step": 5 if anomalous else None,
+            "detection_delay_steps": None if alarm is None or not anomalous else max(alarm - 5, 0),
+            "first_alarm_step": alarm, "gt_cleared_step": 30 if anomalous else None, "first_release_step": None,
+            "false_alarm_onsets": false_onsets, "anomaly_types": ["bowl_covered"] if anomalous else [],
+            "stages_run": stages or [], "first_alarm_cameras": ["observation.images.wrist"] if alarm else []}
 
 
-def test_steps_chain_outputs_to_inputs(tmp_path):
-    steps = demo.build_steps(demo.DemoConfig(output_dir=tmp_path))
-    names = [s.name for s in steps]
-    assert names[:6] == ["record expert demos", "train the policy", "record nominal policy rollouts",
-                         "record anomalous policy rollouts", "train the detector", "fit the success model"]
-    assert [n for n in names if n.startswith("evaluate")] == [
-        "evaluate: nominal", "evaluate: anomalies_without_layer", "evaluate: anomalies_with_layer"]
-    policy = str((tmp_path / "policy/checkpoints/last/pretrained_model").resolve())
-    assert f"--policy.path={policy}" in steps[2].command and f"--policy.path={policy}" in steps[-1].command
-    assert f"--detector.path={(tmp_path / 'detector').resolve()}" in steps[-1].command
+def write_bench(out: Path) -> dict:
+    """A finished demo-v1 bench run of 3 paired seeds: the layer recovers seed 1, gives up on seed 2 (an
+    unsafe ending), and alarms falsely on nominal seed 1, which the bare policy won."""
+    protocol, path = load_protocol("demo-v1")
+    units = {
+        (0, "nominal", "no_layer"): [episode(0, True), episode(1, True), episode(2, False)],
+        (0, "nominal", "layer"): [episode(0, True), episode(1, False, "timeout", alarm=3, stages=["ER1"], false_onsets=1),
+                                  episode(2, False)],
+        (0, "paper", "no_layer"): [episode(0, True, anomalous=True), episode(1, False, anomalous=True),
+                                   episode(2, False, anomalous=True)],
+        (0, "paper", "layer"): [episode(0, True, anomalous=True, alarm=6, stages=["ER1"]),
+                                episode(1, True, anomalous=True, alarm=6, stages=["ER1", "ER3"]),
+                                episode(2, False, "wrong_bowl", anomalous=True, alarm=7, stages=["ER1", "GIVE_UP"])],
+        (0, "paper", "blind"): [episode(0, True, anomalous=True), episode(1, False, anomalous=True),
+                                episode(2, False, anomalous=True)],
+    }
+    meta = {"protocol": {"name": protocol.name, "version": 1, "file": str(path), "sha256": "x"}, "split": "dev",
+            "commit": "c", "command": "safety-bench ...", "fps": 10}
+    return write_report(out, protocol, units, meta)
+
+
+def test_the_steps_chain_outputs_to_inputs_and_the_evaluation_is_a_paired_bench(tmp_path):
+    cfg = parse_config([f"--output_dir={tmp_path}"])
+    steps = pipeline.build_steps(cfg)
+    assert [s.name for s in steps][:6] == ["record expert demos", "train the policy", "record nominal policy rollouts",
+                                           "record anomalous policy rollouts", "train the detector",
+                                           "fit the success model"]
+    policy = f"--policy.path={(tmp_path / 'policy/checkpoints/last/pretrained_model').resolve()}"
+    bench = steps[-1].command
+    assert policy in steps[2].command and policy in bench
+    assert f"--detector.path={(tmp_path / 'detector').resolve()}" in bench
+    assert "--split=dev" in bench and f"--protocol={preset_dir('bench') / 'demo-v1.yaml'}" in bench
     assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in steps[1].command
-    # Presets by name resolve to the shipped files, so the demo runs from any working directory.
-    assert f"--config_path={preset_dir('policy').resolve() / 'octo-cpu-small.yaml'}" in steps[1].command
+    # Presets by name resolve to the shipped files, so the demo runs from any working directory; the
+    # recipe's own schedule unless policy_steps is given.
+    assert f"--config_path={preset_dir('policy').resolve() / 'act-cpu-fast.yaml'}" in steps[1].command
+    assert all("--env.target_colour=blue" in s.command for s in (steps[0], steps[2], steps[3], steps[-1]))
+    assert not any(a.startswith("--steps=") for a in steps[1].command)
+    shorter = pipeline.build_steps(parse_config([f"--output_dir={tmp_path}", "--policy_steps=50"]))
+    assert "--steps=50" in shorter[1].command  # ACT has no LR schedule to shorten with it
+    assert not any(a.startswith("--policy.scheduler_decay_steps") for a in shorter[1].command)
+    octo = pipeline.build_steps(parse_config([f"--output_dir={tmp_path}", "--policy_steps=50", "--policy_config=octo-cpu-fast"]))
+    assert {"--steps=50", "--policy.scheduler_decay_steps=50"} <= set(octo[1].command)
+    assert all(s.estimate_s > 0 for s in steps)
+
+
+def test_the_full_preset_is_the_reported_schedule_and_flags_override_it(tmp_path):
+    cfg = parse_config(["--preset=full", "--workers=3"])
+    assert (cfg.policy_config, cfg.n_expert_episodes, cfg.detector_config) == ("octo-cpu-small", 200, "cpu-small-bowl")
+    assert cfg.protocol == "bowl-v1" and cfg.workers == 3
+    bench = pipeline.build_steps(cfg)[-1].command
+    assert "--suites=nominal,paper" in bench and "--workers=3" in bench
+    with pytest.raises(FileNotFoundError, match="small"):
+        parse_config(["--preset=no-such-schedule"])
 
 
 def test_preset_paths_are_taken_as_given_and_unknown_names_fail_with_the_choices(tmp_path, monkeypatch):
     recipe = tmp_path / "my-policy.yaml"
     recipe.write_text("steps: 10\n")
     monkeypatch.chdir(tmp_path)
-    steps = demo.build_steps(demo.DemoConfig(output_dir=tmp_path / "out", policy_config="my-policy.yaml"))
+    steps = pipeline.build_steps(DemoConfig(output_dir=tmp_path / "out", policy_config="my-policy.yaml"))
     assert f"--config_path={recipe.resolve()}" in steps[1].command
+    assert steps[1].estimate_s == 10 * 0.5  # a recipe without a policy type: the default per-step estimate
     with pytest.raises(FileNotFoundError, match="octo-cpu-small"):
-        demo.build_steps(demo.DemoConfig(output_dir=tmp_path / "out", policy_config="no-such-recipe"))
+        pipeline.build_steps(DemoConfig(output_dir=tmp_path / "out", policy_config="no-such-recipe"))
 
 
-def test_finished_steps_are_cached_and_the_rest_run(tmp_path, monkeypatch):
-    cfg = demo.DemoConfig(output_dir=tmp_path)
-    steps = demo.build_steps(cfg)
-    for step in steps[:5]:  # pretend an earlier run got as far as the detector
+def test_finished_steps_are_cached_and_the_end_names_the_episodes_to_open(tmp_path, monkeypatch, capsys):
+    cfg = DemoConfig(output_dir=tmp_path)
+    for step in pipeline.build_steps(cfg)[:5]:  # pretend an earlier run got as far as the detector
         step.output.mkdir(parents=True)
         (step.output / ".demo_done").write_text("1 s\n")
-    monkeypatch.setattr(demo, "_successful_rollout_lengths", lambda data: np.array([30]))
+    monkeypatch.setattr(pipeline, "_successful_rollout_lengths", lambda data: np.array([30]))
     ran = []
 
     def fake_run(command, check):
         ran.append(command)
         out = Path(next(a.split("=", 1)[1] for a in command if a.startswith("--output_dir=")))
         out.mkdir(parents=True, exist_ok=True)
-        if "safety-eval" in command[0]:
-            (out / "eval_info.json").write_text(json.dumps(fake_eval_info(50.0)))
+        if "safety-bench" in command[0]:
+            write_bench(out)
 
-    monkeypatch.setattr(demo.subprocess, "run", fake_run)
-    tables = demo.run_demo(cfg)
-    assert len(ran) == 4  # success model + three evaluations; nothing before them re-ran
+    monkeypatch.setattr(pipeline.subprocess, "run", fake_run)
+    summary = pipeline.run_demo(cfg)
+    assert len(ran) == 2 + 3  # success model, bench, three replays; nothing before them re-ran
     # One policy success (< min_policy_successes): the success model falls back to the expert demos.
     assert any(a.startswith("--dataset.repo_id=local/demo_expert") for a in ran[0])
-    assert tables.count("50.0%") == 3 and (tmp_path / "tables.md").read_text() == tables
+    replays = ran[2:]
+    assert [next(a for a in r if a.startswith("--seed=")) for r in replays] == ["--seed=1", "--seed=2", "--seed=1"]
+    assert "--anomalies=paper" in replays[0] and not any(a.startswith("--anomalies") for a in replays[2])
+    assert all("--rerun=true" in r and "--eval.n_episodes=1" in r for r in replays)
+    assert f"rerun {(tmp_path / 'episodes/recovered/rerun/episode_000.rrd').resolve()}" in summary
+    assert "layer gains +33 points over no layer and +33 over a blind pause" in summary
+    assert (tmp_path / "summary.md").read_text() == summary
+    assert "[safety-demo 6/7] fit the success model; elapsed" in capsys.readouterr().out
+
+
+def test_the_instructive_episodes_are_a_recovery_a_failure_after_an_alarm_and_a_false_alarm(tmp_path):
+    write_bench(tmp_path)
+    picks = pick_instructive(tmp_path, "paper", "nominal", UNSAFE)
+    assert [(p.kind, p.suite, p.seed) for p in picks] == [
+        ("recovered", "paper", 1), ("not_recovered", "paper", 2), ("false_alarm", "nominal", 1)]
+    assert "ER1 -> ER3, then success; without the layer: table" in picks[0].why
+    assert picks[1].why.endswith("ended wrong_bowl")
+    assert "1 false alarm(s), first at step 3" in picks[2].why
+    assert pick_instructive(tmp_path / "empty", "paper", "nominal", UNSAFE) == []
+
+
+def test_the_table_gives_each_condition_with_intervals_and_the_paired_test(tmp_path):
+    table = demo_table(write_bench(tmp_path), "nominal", "paper")
+    rows = {line.split(" | ")[0].strip("| "): line for line in table.splitlines() if line.startswith("| ")}
+    assert rows["no_layer"].startswith("| no_layer | 2/3 (67 %") and "1/3 (33 %" in rows["no_layer"]
+    assert "+1/−0, p=1" in rows["layer"]  # paper: the layer won seed 1 back, lost none
+    assert rows["blind"].split(" | ")[1] == "–"  # blind runs on the anomalies only
+    assert "reaches 1.00x nominal" in table
 
 
 def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_path, monkeypatch):
-    detector_step = next(s for s in demo.build_steps(demo.DemoConfig(output_dir=tmp_path))
+    detector_step = next(s for s in pipeline.build_steps(DemoConfig(output_dir=tmp_path))
                          if s.name == "train the detector")
     rollouts = f"--rollouts.root={(tmp_path / 'datasets/nominal').resolve()}"
     # The demo's 2 % rate needs 49 calibration frames, and half of 3 successful rollouts is 2 of them:
     # 2 x 30 frames can certify it; 20 + 21 cannot (a fresh-clone demo once failed on 41); 1 cannot split.
     for lengths, uses_rollouts in (([30, 30, 30], True), ([20, 21, 30], False), ([100], False)):
-        monkeypatch.setattr(demo, "_successful_rollout_lengths", lambda data, n=lengths: np.array(n))
+        monkeypatch.setattr(pipeline, "_successful_rollout_lengths", lambda data, n=lengths: np.array(n))
         command = detector_step.command()
         assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in command
         assert (rollouts in command) == uses_rollouts
         assert "--camera_keys=[observation.images.wrist,observation.images.scene]" in command
         assert "--motion.camera_key=observation.images.scene" in command
-        assert not any(a.startswith("--release") for a in command)  # the release bank is gone
-    wrist_only = next(s for s in demo.build_steps(demo.DemoConfig(
+    wrist_only = next(s for s in pipeline.build_steps(DemoConfig(
         output_dir=tmp_path, detector_camera_keys=["observation.images.wrist"])) if s.name == "train the detector")
     command = wrist_only.command()
     assert "--camera_key=observation.images.wrist" in command
@@ -89,11 +170,11 @@ def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_
 
 def test_fewest_calibration_frames_bounds_every_split_the_detector_can_make():
     lengths = np.array([12, 40, 25, 31, 18, 60, 22])
-    fewest = demo.fewest_calibration_frames(lengths, 0.5)
+    fewest = pipeline.fewest_calibration_frames(lengths, 0.5)
     rng = np.random.default_rng(0)
     held_frames = [lengths[split_episodes(np.arange(len(lengths)), 0.5, rng)[1]].sum() for _ in range(200)]
     assert fewest == 12 + 18 + 22 + 25 == min(held_frames)  # 4 of 7 held out; some split holds the shortest
-    assert demo.fewest_calibration_frames(np.array([50]), 0.5) == 0
+    assert pipeline.fewest_calibration_frames(np.array([50]), 0.5) == 0
 
 
 def test_successful_rollout_lengths_are_read_from_the_recorded_dataset(tmp_path):
@@ -107,4 +188,12 @@ def test_successful_rollout_lengths_are_read_from_the_recorded_dataset(tmp_path)
                           "next.success": np.array([succeeds and t == length - 1]), "task": "t"})
         ds.save_episode()
     ds.finalize()
-    assert demo._successful_rollout_lengths(tmp_path).tolist() == [5, 3]
+    assert pipeline._successful_rollout_lengths(tmp_path).tolist() == [5, 3]
+
+
+def test_the_shipped_demo_protocol_keeps_its_seeds_apart_from_the_benchmarks():
+    demo, _ = load_protocol("demo-v1")
+    bowl, _ = load_protocol("bowl-v1")
+    for split in ("dev", "test"):
+        assert set(demo.seed_range(split)).isdisjoint(set(bowl.seed_range("dev")) | set(bowl.seed_range("test")))
+    assert json.dumps(sorted(c.kind for c in demo.conditions)) == '["blind", "detector", "no_layer"]'

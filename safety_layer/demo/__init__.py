@@ -1,0 +1,2 @@
+"""`safety-demo`'s schedule (config), its steps (pipeline), the table it prints and the episodes it
+picks for Rerun."""
