@@ -41,7 +41,8 @@ def split_args(argv: list[str]) -> tuple[list[str], list[str]]:
     return mine, rest
 
 
-def main(argv: list[str] | None = None) -> dict | None:
+def run(argv: list[str] | None = None) -> dict | None:
+    """The bench or the merge; returns the report once every shard is in, else None."""
     logging.basicConfig(level=logging.INFO)
     argv = sys.argv[1:] if argv is None else argv
     command = shlex.join(["safety-bench", *argv])
@@ -66,6 +67,11 @@ def main(argv: list[str] | None = None) -> dict | None:
         return run_bench(args, base, command)
     except ProtocolError as error:
         raise SystemExit(f"safety-bench: {error}") from None
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The console script: exits 0 once the run is done (its report is OUT/report.md)."""
+    run(argv)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,10 @@ def parse_config(argv: list[str]) -> DemoConfig:
 
 
 def main(argv: list[str] | None = None) -> None:
-    print(run_demo(parse_config(sys.argv[1:] if argv is None else argv)))
+    argv = sys.argv[1:] if argv is None else argv
+    if "--help" in argv or "-h" in argv:
+        print(__doc__)  # --preset, which draccus's usage below does not list
+    print(run_demo(parse_config(argv)))
 
 
 if __name__ == "__main__":

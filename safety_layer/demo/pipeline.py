@@ -56,13 +56,16 @@ class Step:
     command: list[str] | Callable[[], list[str]]  # a callable decides from earlier steps' outputs
     output: Path  # the step counts as done when `output/.demo_done` exists
     estimate_s: float  # its rough duration, for the ETA
+    # The command resumes from its own half-finished output (safety-bench's finished shards); else that
+    # output is removed first.
+    resumes: bool = False
 
     def done(self) -> bool:
         return (self.output / ".demo_done").exists()
 
     def run(self) -> float:
         """Runs the step's command; returns its wall time."""
-        if self.output.exists():
+        if self.output.exists() and not self.resumes:
             shutil.rmtree(self.output)  # a half-finished output from an interrupted run
         started = time.perf_counter()
         command = self.command() if callable(self.command) else self.command
@@ -207,7 +210,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
              [_script("safety-bench"), f"--protocol={protocol_path}", "--split=dev", f"--output_dir={bench_dir(cfg)}",
               f"--workers={workers}", *([f"--suites={','.join(s.name for s in suites)}"] if cfg.bench_suites else []),
               f"--env.type={cfg.env_type}", *cfg.env_flags, *artifact_flags(cfg)],
-             bench_dir(cfg), n_bench * SECONDS_PER["bench_episode"] / workers),
+             bench_dir(cfg), n_bench * SECONDS_PER["bench_episode"] / workers, resumes=True),
     ]
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from bench_kit import bench_argv, write_protocol
 
-from safety_layer.cli.bench import main
+from safety_layer.cli.bench import main, run
 from safety_layer.evaluation.bench import run as bench_run
 from safety_layer.evaluation.bench.protocol import file_sha256
 
@@ -17,7 +17,15 @@ from safety_layer.evaluation.bench.protocol import file_sha256
 @pytest.fixture(scope="module")
 def full(kit, tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("full")
-    return out, main(bench_argv(kit, out, "--workers=1"))
+    return out, run(bench_argv(kit, out, "--workers=1"))
+
+
+def test_the_console_script_exits_0_after_a_finished_run(full, kit, tmp_path):
+    # `sys.exit(main())` of the console script: a returned report would be an exit status of 1.
+    copy = tmp_path / "copy"
+    shutil.copytree(full[0], copy)
+    assert main(bench_argv(kit, copy, "--workers=1")) is None  # every unit finished: it rewrites the report
+    assert (copy / "report.md").is_file()
 
 
 def same(a, b) -> bool:
@@ -62,9 +70,9 @@ def test_the_report_holds_every_condition_with_intervals_paired_tests_and_its_pr
 def test_shards_on_two_workers_merge_into_the_one_worker_report(full, kit, tmp_path):
     out, report = full
     a, b, merged = tmp_path / "a", tmp_path / "b", tmp_path / "merged"
-    assert main(bench_argv(kit, a, "--workers=2", "--shard=0/2")) is None  # shard 1 is missing here
-    assert main(bench_argv(kit, b, "--workers=2", "--shard=1/2")) is None
-    again = main(["merge", str(a), str(b), f"--output_dir={merged}"])
+    assert run(bench_argv(kit, a, "--workers=2", "--shard=0/2")) is None  # shard 1 is missing here
+    assert run(bench_argv(kit, b, "--workers=2", "--shard=1/2")) is None
+    again = run(["merge", str(a), str(b), f"--output_dir={merged}"])
     assert same(again["suites"], report["suites"]) and same(again["detector_share"], report["detector_share"])
     assert per_episode(merged) == per_episode(out)
     assert " ; " in again["command"]  # both machines' commands
@@ -72,7 +80,7 @@ def test_shards_on_two_workers_merge_into_the_one_worker_report(full, kit, tmp_p
         other = tmp_path / "other"
         other.mkdir()
         (other / "run.json").write_text(json.dumps({**json.loads((a / "run.json").read_text()), "identity": {}}))
-        main(["merge", str(a), str(other), f"--output_dir={tmp_path / 'x'}"])
+        run(["merge", str(a), str(other), f"--output_dir={tmp_path / 'x'}"])
 
 
 def test_an_interrupted_run_keeps_its_finished_units_and_a_rerun_skips_them(full, kit, tmp_path, monkeypatch, caplog):
@@ -89,13 +97,13 @@ def test_an_interrupted_run_keeps_its_finished_units_and_a_rerun_skips_them(full
 
     monkeypatch.setattr(bench_run, "write_unit", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        main(bench_argv(kit, first, "--workers=1"))
+        run(bench_argv(kit, first, "--workers=1"))
     monkeypatch.setattr(bench_run, "write_unit", real_write)
     files = sorted((first / "shards").glob("*/*"))
     assert len(files) == 3 and all(json.loads(p.read_text())["episodes"] for p in files)  # whole, no partial file
     stamps = {p: p.stat().st_mtime_ns for p in files}
     with caplog.at_level(logging.INFO):
-        again = main(bench_argv(kit, first, "--workers=1"))
+        again = run(bench_argv(kit, first, "--workers=1"))
     assert "13 units to run, 3 already finished" in caplog.text
     assert {p: p.stat().st_mtime_ns for p in files} == stamps
     assert same(again["suites"], report["suites"])
@@ -116,7 +124,7 @@ def test_bad_input_is_refused_before_any_episode_runs(kit, tmp_path, extra, mess
     (committed / "RUN.md").write_text("safety-eval --seed=900 --eval.n_episodes=50\n")
     extra = [e.replace("COMMITTED", str(committed)) for e in extra]
     with pytest.raises(SystemExit, match=message):
-        main(bench_argv(kit, tmp_path / "out", *extra))
+        run(bench_argv(kit, tmp_path / "out", *extra))
     assert not (tmp_path / "out" / "shards").exists()
 
 
@@ -128,7 +136,7 @@ def test_a_checkpoint_whose_features_the_env_lacks_is_refused_before_any_episode
     (ckpt / "config.json").write_text(json.dumps(config))
     argv = [a if not a.startswith("--policy.path=") else f"--policy.path={ckpt}" for a in bench_argv(kit, tmp_path / "o")]
     with pytest.raises(SystemExit, match=r"observation.state has shape \(5,\) in the checkpoint and \(4,\) in env type"):
-        main(argv)
+        run(argv)
     assert not (tmp_path / "o" / "shards").exists()
 
 
@@ -138,5 +146,5 @@ def test_an_unknown_anomaly_suite_of_the_env_is_refused_before_any_episode(kit, 
                                                           "conditions": ["no_layer"]}])
     argv = [a for a in bench_argv(kit, tmp_path / "o", protocol=protocol) if not a.startswith("--env.type")]
     with pytest.raises(ValueError, match="unknown anomalies.*no_such_suite"):
-        main([*argv, "--env.type=bowl", "--env.image_size=32", "--env.render_size=32"])
+        run([*argv, "--env.type=bowl", "--env.image_size=32", "--env.render_size=32"])
     assert not (tmp_path / "o" / "shards").exists()

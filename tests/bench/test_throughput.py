@@ -11,7 +11,7 @@ import os
 import pytest
 from bench_kit import bench_argv, write_protocol
 
-from safety_layer.cli.bench import main
+from safety_layer.cli.bench import run
 
 
 @pytest.mark.slow
@@ -21,7 +21,7 @@ def test_two_workers_give_the_one_worker_report_and_their_throughput_is_printed(
         {"name": "occluder", "anomalies": "occluder", "conditions": ["no_layer", "layer"]}])
     runs = {}
     for i, workers in enumerate((2, 1, 2)):
-        runs[workers] = main(bench_argv(kit, tmp_path / f"run{i}", f"--workers={workers}", protocol=protocol))
+        runs[workers] = run(bench_argv(kit, tmp_path / f"run{i}", f"--workers={workers}", protocol=protocol))
     assert json.dumps(runs[1]["suites"], sort_keys=True) == json.dumps(runs[2]["suites"], sort_keys=True)
     rate = {w: 60 * r["episodes_run"] / r["episodes_wall_s"] for w, r in runs.items()}
     print(json.dumps({"episodes": runs[1]["episodes_run"], "episodes_per_min": rate, "ratio_2_over_1": rate[2] / rate[1],

@@ -20,11 +20,6 @@ PRESETS = preset_dir("policy")
             {"dim_model": 128, "n_layers": 3, "chunk_size": 4, "diffusion_steps": 20},
         ),
         (
-            "octo-cpu-fast.yaml",
-            "octo",
-            {"dim_model": 128, "n_layers": 3, "num_threads": 1, "diffusion_noise_samples": 4},
-        ),
-        (
             "octo-small.yaml",
             "octo",
             {"dim_model": 384, "n_layers": 12, "n_heads": 6, "dim_feedforward": 1536},

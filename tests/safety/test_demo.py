@@ -72,7 +72,7 @@ def test_the_steps_chain_outputs_to_inputs_and_the_evaluation_is_a_paired_bench(
     shorter = pipeline.build_steps(parse_config([f"--output_dir={tmp_path}", "--policy_steps=50"]))
     assert "--steps=50" in shorter[1].command  # ACT has no LR schedule to shorten with it
     assert not any(a.startswith("--policy.scheduler_decay_steps") for a in shorter[1].command)
-    octo = pipeline.build_steps(parse_config([f"--output_dir={tmp_path}", "--policy_steps=50", "--policy_config=octo-cpu-fast"]))
+    octo = pipeline.build_steps(parse_config([f"--output_dir={tmp_path}", "--policy_steps=50", "--policy_config=octo-cpu-small"]))
     assert {"--steps=50", "--policy.scheduler_decay_steps=50"} <= set(octo[1].command)
     assert all(s.estimate_s > 0 for s in steps)
 
