@@ -9,6 +9,7 @@ delete that folder to redo the step.
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -35,9 +36,9 @@ from safety_layer.evaluation.bench.protocol import load_protocol
 CALIBRATION_FRACTION = 0.5
 # Rough seconds per unit of work on an idle 2-core machine, for the ETA only (docs/decisions/
 # 0028-demo-schedule.md); the ETA rescales them by how long the finished steps actually took.
-SECONDS_PER = {"expert_episode": 1.2, "rollout": 3.0, "anomalous_rollout": 8.0, "detector": 180.0,
-               "success_model": 15.0, "bench_episode": 8.0, "replay": 30.0}
-SECONDS_PER_POLICY_STEP = {"act": 1.0, "octo": 0.33}
+SECONDS_PER = {"expert_episode": 1.5, "rollout": 3.7, "anomalous_rollout": 6.9, "detector": 150.0,
+               "success_model": 27.0, "bench_episode": 4.8, "replay": 30.0}
+SECONDS_PER_POLICY_STEP = {"act": 1.1, "octo": 0.33}
 
 
 def _script(name: str) -> str:
@@ -59,22 +60,27 @@ class Step:
     # The command resumes from its own half-finished output (safety-bench's finished shards); else that
     # output is removed first.
     resumes: bool = False
+    # Runs at the same time as the next step, each on one torch thread (the two rollout recordings: each
+    # steps one env and one policy, so two of them fill two cores).
+    with_next: bool = False
 
     def done(self) -> bool:
         return (self.output / ".demo_done").exists()
 
-    def run(self) -> float:
-        """Runs the step's command; returns its wall time."""
+    def start(self, env: dict | None = None) -> subprocess.Popen:
+        """Starts the step's command (with `env` added to this process's environment)."""
         if self.output.exists() and not self.resumes:
             shutil.rmtree(self.output)  # a half-finished output from an interrupted run
-        started = time.perf_counter()
         command = self.command() if callable(self.command) else self.command
         tqdm.write(f"[run] {self.name}: {' '.join(command)}")
-        subprocess.run(command, check=True)
-        elapsed = time.perf_counter() - started
+        return subprocess.Popen(command, env=None if env is None else {**os.environ, **env})
+
+    def finish(self, process: subprocess.Popen, elapsed: float) -> None:
+        """Waits for the command; marks the step done once it exited 0."""
+        if process.wait() != 0:
+            raise subprocess.CalledProcessError(process.returncode, process.args)
         self.output.mkdir(parents=True, exist_ok=True)
         (self.output / ".demo_done").write_text(f"{elapsed:.1f} s\n")
-        return elapsed
 
 
 def _successful_rollout_lengths(data: Path) -> np.ndarray:
@@ -186,7 +192,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
         Step("record nominal policy rollouts", [record, f"--root={data / 'nominal'}", f"--policy.path={policy}",
                                                 f"--n_episodes={cfg.n_nominal_rollouts}", f"--seed={cfg.seed + 10_000}",
                                                 "--repo_id=local/demo_nominal", *cfg.env_flags],
-             data / "nominal", cfg.n_nominal_rollouts * SECONDS_PER["rollout"]),
+             data / "nominal", cfg.n_nominal_rollouts * SECONDS_PER["rollout"], with_next=True),
         Step("record anomalous policy rollouts", [record, f"--root={data / 'anomalous'}", f"--policy.path={policy}",
                                                   f"--n_episodes={cfg.n_anomalous_rollouts}",
                                                   f"--seed={cfg.seed + 20_000}", f"--anomalies={cfg.anomalies}",
@@ -216,7 +222,8 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
 
 def replay_steps(cfg: DemoConfig, picks: list[InstructiveEpisode]) -> list[Step]:
     """One safety-eval episode per pick, from the pick's seed (paired seeding replays the bench's episode,
-    docs/decisions/0010-paired-episodes.md), with its Rerun recording."""
+    docs/decisions/0010-paired-episodes.md), with its Rerun recording; all at once, since each is
+    mostly a process's start-up."""
     protocol, _ = load_protocol(cfg.protocol)
     steps = []
     for pick in picks:
@@ -226,7 +233,7 @@ def replay_steps(cfg: DemoConfig, picks: list[InstructiveEpisode]) -> list[Step]
                            "--eval.n_episodes=1", "--safety=true", "--rerun=true",
                            *([f"--anomalies={anomalies}"] if anomalies else []), *artifact_flags(cfg),
                            f"--output_dir={replay_dir(cfg, pick)}"],
-                          replay_dir(cfg, pick), SECONDS_PER["replay"]))
+                          replay_dir(cfg, pick), SECONDS_PER["replay"], with_next=pick is not picks[-1]))
     return steps
 
 
@@ -241,9 +248,10 @@ class Progress:
     def __init__(self, steps: list[Step]):
         self.steps, self.started, self.spent, self.estimated_done = steps, time.perf_counter(), 0.0, 0.0
 
-    def finished(self, step: Step, elapsed: float) -> None:
+    def finished(self, steps: list[Step], elapsed: float) -> None:
+        """Steps that ran at once took `elapsed` together; their estimates are for one at a time."""
         self.spent += elapsed
-        self.estimated_done += step.estimate_s
+        self.estimated_done += sum(s.estimate_s for s in steps)
 
     def line(self, index: int) -> str:
         remaining = sum(s.estimate_s for s in self.steps[index:] if not s.done())
@@ -256,14 +264,34 @@ def _minutes(seconds: float) -> str:
     return f"{int(seconds // 60)} min {int(seconds % 60):02d} s"
 
 
+def _groups(steps: list[Step]) -> list[list[int]]:
+    """The steps' indices in the groups that run at once (a step with `with_next` joins the next one's)."""
+    groups, current = [], []
+    for i, step in enumerate(steps):
+        current.append(i)
+        if not step.with_next:
+            groups.append(current)
+            current = []
+    return groups + ([current] if current else [])
+
+
 def run_steps(steps: list[Step]) -> None:
     progress = Progress(steps)
-    for i, step in enumerate(steps):
-        if step.done():
-            tqdm.write(f"[cached] {step.name}: {step.output}")
-            continue
-        tqdm.write(progress.line(i))
-        progress.finished(step, step.run())
+    for group in _groups(steps):
+        todo = []
+        for i in group:
+            if steps[i].done():
+                tqdm.write(f"[cached] {steps[i].name}: {steps[i].output}")
+            else:
+                tqdm.write(progress.line(i))
+                todo.append(i)
+        started = time.perf_counter()
+        env = {"OMP_NUM_THREADS": "1"} if len(todo) > 1 else None
+        processes = [(steps[i], steps[i].start(env)) for i in todo]
+        for step, process in processes:
+            step.finish(process, time.perf_counter() - started)
+        if todo:
+            progress.finished([steps[i] for i in todo], time.perf_counter() - started)
 
 
 def run_demo(cfg: DemoConfig) -> str:

@@ -20,7 +20,7 @@ def demo_table(report: dict, nominal: str, anomaly_suite: str) -> str:
     suites = [s for s in (nominal, *report["suites"]) if s in report["suites"]]
     suites = list(dict.fromkeys(suites))
     conditions = list(dict.fromkeys(c for s in suites for c in report["suites"][s]["conditions"]))
-    header = "| Condition | " + " | ".join(f"`{s}` success | vs no layer" for s in suites) + " | Unsafe endings |"
+    header = "| Condition | " + " | ".join(f"`{s}` success | vs no layer" for s in suites) + " | Unsafe endings (all suites) |"
     lines = [header, "|---|" + "---|---|" * len(suites) + "---|"]
     for c in conditions:
         cells = []

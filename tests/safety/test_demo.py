@@ -104,16 +104,22 @@ def test_finished_steps_are_cached_and_the_end_names_the_episodes_to_open(tmp_pa
         step.output.mkdir(parents=True)
         (step.output / ".demo_done").write_text("1 s\n")
     monkeypatch.setattr(pipeline, "_successful_rollout_lengths", lambda data: np.array([30]))
-    ran = []
+    ran, envs = [], []
 
-    def fake_run(command, check):
-        ran.append(command)
-        out = Path(next(a.split("=", 1)[1] for a in command if a.startswith("--output_dir=")))
-        out.mkdir(parents=True, exist_ok=True)
-        if "safety-bench" in command[0]:
-            write_bench(out)
+    class FakeProcess:  # runs the command's effect at once
+        def __init__(self, command, env=None):
+            ran.append(command)
+            envs.append(env)
+            self.args, self.returncode = command, 0
+            out = Path(next(a.split("=", 1)[1] for a in command if a.startswith("--output_dir=")))
+            out.mkdir(parents=True, exist_ok=True)
+            if "safety-bench" in command[0]:
+                write_bench(out)
 
-    monkeypatch.setattr(pipeline.subprocess, "run", fake_run)
+        def wait(self):
+            return self.returncode
+
+    monkeypatch.setattr(pipeline.subprocess, "Popen", FakeProcess)
     summary = pipeline.run_demo(cfg)
     assert len(ran) == 2 + 3  # success model, bench, three replays; nothing before them re-ran
     # One policy success (< min_policy_successes): the success model falls back to the expert demos.
@@ -126,6 +132,31 @@ def test_finished_steps_are_cached_and_the_end_names_the_episodes_to_open(tmp_pa
     assert "layer gains +33 points over no layer and +33 over a blind pause" in summary
     assert (tmp_path / "summary.md").read_text() == summary
     assert "[safety-demo 6/7] fit the success model; elapsed" in capsys.readouterr().out
+    assert envs[:2] == [None] * 2  # one step at a time: each process picks its own threads
+    assert all(env["OMP_NUM_THREADS"] == "1" for env in envs[2:])  # the replays run at once
+
+
+def test_the_two_rollout_recordings_run_at_once_on_one_thread_each_and_a_failure_stops_the_demo(tmp_path, monkeypatch):
+    steps = pipeline.build_steps(DemoConfig(output_dir=tmp_path))
+    assert [[steps[i].name for i in g] for g in pipeline._groups(steps)][2] == [
+        "record nominal policy rollouts", "record anomalous policy rollouts"]
+    started = []
+
+    class FakeProcess:
+        def __init__(self, command, env=None):
+            started.append((Path(command[0]).name, (env or {}).get("OMP_NUM_THREADS")))
+            self.args = command
+            self.returncode = 1 if "--policy.path" in " ".join(command) and "anomal" in " ".join(command) else 0
+
+        def wait(self):
+            return self.returncode
+
+    monkeypatch.setattr(pipeline.subprocess, "Popen", FakeProcess)
+    with pytest.raises(pipeline.subprocess.CalledProcessError):
+        pipeline.run_steps(steps)
+    assert started[:2] == [("bowl-record", None), ("lerobot-train", None)]
+    assert started[2:] == [("bowl-record", "1")] * 2  # both started before either ended
+    assert steps[2].done() and not steps[3].done() and not steps[4].done()
 
 
 def test_the_instructive_episodes_are_a_recovery_a_failure_after_an_alarm_and_a_false_alarm(tmp_path):
