@@ -288,8 +288,13 @@ def run_steps(steps: list[Step]) -> None:
         started = time.perf_counter()
         env = {"OMP_NUM_THREADS": "1"} if len(todo) > 1 else None
         processes = [(steps[i], steps[i].start(env)) for i in todo]
-        for step, process in processes:
-            step.finish(process, time.perf_counter() - started)
+        try:
+            for step, process in processes:
+                step.finish(process, time.perf_counter() - started)
+        finally:  # a failed step stops the ones running beside it
+            for _, process in processes:
+                if process.poll() is None:
+                    process.terminate()
         if todo:
             progress.finished([steps[i] for i in todo], time.perf_counter() - started)
 

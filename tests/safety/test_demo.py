@@ -119,6 +119,9 @@ def test_finished_steps_are_cached_and_the_end_names_the_episodes_to_open(tmp_pa
         def wait(self):
             return self.returncode
 
+        def poll(self):
+            return self.returncode
+
     monkeypatch.setattr(pipeline.subprocess, "Popen", FakeProcess)
     summary = pipeline.run_demo(cfg)
     assert len(ran) == 2 + 3  # success model, bench, three replays; nothing before them re-ran
@@ -142,21 +145,31 @@ def test_the_two_rollout_recordings_run_at_once_on_one_thread_each_and_a_failure
         "record nominal policy rollouts", "record anomalous policy rollouts"]
     started = []
 
-    class FakeProcess:
+    terminated = []
+
+    class FakeProcess:  # the anomalous recording fails at once; the nominal one is still running then
         def __init__(self, command, env=None):
             started.append((Path(command[0]).name, (env or {}).get("OMP_NUM_THREADS")))
             self.args = command
             self.returncode = 1 if "--policy.path" in " ".join(command) and "anomal" in " ".join(command) else 0
+            self.running = "datasets/nominal" in " ".join(command)
 
         def wait(self):
             return self.returncode
+
+        def poll(self):
+            return None if self.running else self.returncode
+
+        def terminate(self):
+            terminated.append(self.args)
 
     monkeypatch.setattr(pipeline.subprocess, "Popen", FakeProcess)
     with pytest.raises(pipeline.subprocess.CalledProcessError):
         pipeline.run_steps(steps)
     assert started[:2] == [("bowl-record", None), ("lerobot-train", None)]
     assert started[2:] == [("bowl-record", "1")] * 2  # both started before either ended
-    assert steps[2].done() and not steps[3].done() and not steps[4].done()
+    assert not steps[3].done() and not steps[4].done()
+    assert len(terminated) == 1 and "datasets/nominal" in " ".join(terminated[0])  # stopped, not left running
 
 
 def test_the_instructive_episodes_are_a_recovery_a_failure_after_an_alarm_and_a_false_alarm(tmp_path):
