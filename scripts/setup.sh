@@ -21,5 +21,8 @@ if ! command -v uv >/dev/null 2>&1 || ! uv --version >/dev/null 2>&1; then
   echo "[setup] installing uv"
   python3 -m pip install -q uv
 fi
-echo "[setup] syncing the Python environment (uv sync --frozen)"
-uv sync --frozen
+# --compile-bytecode: this machine sets PYTHONDONTWRITEBYTECODE, so without it every process compiles
+# torch and lerobot from source as it imports them (32 s of CPU against 13 s with bytecode, for
+# `import torch, lerobot.policies.factory, lerobot.envs.factory, mujoco`); compiling once takes 1-2 min.
+echo "[setup] syncing the Python environment (uv sync --frozen --compile-bytecode)"
+uv sync --frozen --compile-bytecode
