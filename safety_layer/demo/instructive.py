@@ -24,6 +24,10 @@ def _stages(episode: dict) -> str:
     return " -> ".join(episode.get("stages_run") or []) or "no stage"
 
 
+def _anomaly_and_stages(episode: dict) -> str:
+    return f"{', '.join(episode['anomaly_types']) or 'anomaly'}: {_stages(episode)}"
+
+
 def pick_instructive(bench_dir: Path, anomaly_suite: str, nominal_suite: str, unsafe_outcomes: list[str],
                      layer: str = "layer", baseline: str = "no_layer") -> list[InstructiveEpisode]:
     """At most one episode of each kind, the first by seed:
@@ -43,18 +47,17 @@ def pick_instructive(bench_dir: Path, anomaly_suite: str, nominal_suite: str, un
         e = recovered[0]
         picks.append(InstructiveEpisode(
             "recovered", anomaly_suite, layer, e["seed"],
-            f"{', '.join(e['anomaly_types']) or 'anomaly'}: {_stages(e)}, then success; without the layer: "
-            f"{bare[e['seed']]['outcome']}"))
+            f"{_anomaly_and_stages(e)}, then success; without the layer: {bare[e['seed']]['outcome']}"))
     lost = [e for e in guarded if not e["success"] and e.get("first_alarm_step") is not None]
     lost.sort(key=lambda e: e["outcome"] not in unsafe_outcomes)  # unsafe endings first (a stable sort)
     if lost:
         e = lost[0]
         picks.append(InstructiveEpisode(
             "not_recovered", anomaly_suite, layer, e["seed"],
-            f"{', '.join(e['anomaly_types']) or 'anomaly'}: {_stages(e)}, ended {e['outcome']}"))
+            f"{_anomaly_and_stages(e)}, ended {e['outcome']}"))
     bare_nominal = {e["seed"]: e for e in _episodes(bench_dir, nominal_suite, baseline)}
     alarmed = [e for e in _episodes(bench_dir, nominal_suite, layer) if e.get("false_alarm_onsets")]
-    alarmed.sort(key=lambda e: not (not e["success"] and bare_nominal.get(e["seed"], {}).get("success")))
+    alarmed.sort(key=lambda e: e["success"] or not bare_nominal.get(e["seed"], {}).get("success"))  # costly first
     if alarmed:
         e = alarmed[0]
         picks.append(InstructiveEpisode(

@@ -17,8 +17,7 @@ def _paired(row: dict) -> str:
 
 def demo_table(report: dict, nominal: str, anomaly_suite: str) -> str:
     """Markdown: one row per condition, one column pair per suite (nominal first), then the gain line."""
-    suites = [s for s in (nominal, *report["suites"]) if s in report["suites"]]
-    suites = list(dict.fromkeys(suites))
+    suites = list(dict.fromkeys(s for s in (nominal, *report["suites"]) if s in report["suites"]))
     conditions = list(dict.fromkeys(c for s in suites for c in report["suites"][s]["conditions"]))
     header = "| Condition | " + " | ".join(f"`{s}` success | vs no layer" for s in suites) + " | Unsafe endings (all suites) |"
     lines = [header, "|---|" + "---|---|" * len(suites) + "---|"]
