@@ -75,12 +75,12 @@ class Step:
         tqdm.write(f"[run] {self.name}: {' '.join(command)}")
         return subprocess.Popen(command, env=None if env is None else {**os.environ, **env})
 
-    def finish(self, process: subprocess.Popen, elapsed: float) -> None:
-        """Waits for the command; marks the step done once it exited 0."""
+    def finish(self, process: subprocess.Popen, started: float) -> None:
+        """Waits for the command; marks the step done, with its wall time since `started`, once it exited 0."""
         if process.wait() != 0:
             raise subprocess.CalledProcessError(process.returncode, process.args)
         self.output.mkdir(parents=True, exist_ok=True)
-        (self.output / ".demo_done").write_text(f"{elapsed:.1f} s\n")
+        (self.output / ".demo_done").write_text(f"{time.perf_counter() - started:.1f} s\n")
 
 
 def _successful_rollout_lengths(data: Path) -> np.ndarray:
@@ -290,7 +290,7 @@ def run_steps(steps: list[Step]) -> None:
         processes = [(steps[i], steps[i].start(env)) for i in todo]
         try:
             for step, process in processes:
-                step.finish(process, time.perf_counter() - started)
+                step.finish(process, started)
         finally:  # a failed step stops the ones running beside it
             for _, process in processes:
                 if process.poll() is None:

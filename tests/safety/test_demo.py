@@ -2,6 +2,7 @@
 the end names the instructive episodes of its bench run with the commands that open them."""
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -117,6 +118,7 @@ def test_finished_steps_are_cached_and_the_end_names_the_episodes_to_open(tmp_pa
                 write_bench(out)
 
         def wait(self):
+            time.sleep(0.1)  # the command runs for a while
             return self.returncode
 
         def poll(self):
@@ -134,6 +136,8 @@ def test_finished_steps_are_cached_and_the_end_names_the_episodes_to_open(tmp_pa
     assert f"rerun {(tmp_path / 'episodes/recovered/rerun/episode_000.rrd').resolve()}" in summary
     assert "layer gains +33 points over no layer and +33 over a blind pause" in summary
     assert (tmp_path / "summary.md").read_text() == summary
+    # Each replay's recorded wall time includes its wait (0.1 s here), though they ran at once.
+    assert all(float((d / ".demo_done").read_text().split()[0]) >= 0.1 for d in (tmp_path / "episodes").iterdir())
     assert "[safety-demo 6/7] fit the success model; elapsed" in capsys.readouterr().out
     assert envs[:2] == [None] * 2  # one step at a time: each process picks its own threads
     assert all(env["OMP_NUM_THREADS"] == "1" for env in envs[2:])  # the replays run at once
