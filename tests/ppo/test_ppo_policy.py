@@ -62,6 +62,11 @@ def test_policy_names_a_missing_observation_key():
         PPOPolicy(make_config(observation_keys=[OBS_STATE, "observation.velocity"]))
 
 
+def test_a_supervised_training_step_is_refused_with_the_command_that_trains_it():
+    with pytest.raises(TypeError, match="ppo-train"):
+        PPOPolicy(make_config()).forward({})
+
+
 def test_factory_finds_ppo_and_its_processors():
     register_third_party_plugins()
     inputs, outputs = toy_features()

@@ -114,8 +114,9 @@ class PPOPolicy(PreTrainedPolicy):
         return x
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        raise NotImplementedError("The PPO policy is trained by reinforcement learning with `ppo-train` "
-                                  "(python -m lerobot_policy_ppo.train), not by lerobot-train.")
+        """Refused by design: there is no supervised loss to give lerobot-train (decision 0023)."""
+        raise TypeError("The PPO policy is trained by reinforcement learning with `ppo-train` "
+                        "(python -m lerobot_policy_ppo.train), not by lerobot-train.")
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
