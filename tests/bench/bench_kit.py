@@ -12,11 +12,14 @@ from safety_layer.detector import AnomalyDetector
 from safety_layer.detector.backbone import build_backbone
 from safety_layer.detector.bank import MemoryBank
 
-# The reach layout, a 1 s ER1 hold and no ER3 (so no success model).
+# The reach layout, a 1 s ER1 hold and no ER3 (so no success model). The watchdog budgets are a minute:
+# these tests judge what the bench counts and reports, so a loaded CI machine must not turn a late
+# detector call into a hold instead of an alarm (the budgets' own tests are in tests/faults).
 PRESET = {"layout": {k: getattr(LAYOUT, k) for k in (
     "ee_pos_state_indices", "translation_action_indices", "gripper_action_index", "action_dim",
     "max_translation_per_step", "fps", "workspace_low", "workspace_high")},
-    "recovery": {"er1_hold_s": 1.0, "max_resets": 0}, "frame_shape": [16, 16, 3]}
+    "recovery": {"er1_hold_s": 1.0, "max_resets": 0}, "frame_shape": [16, 16, 3],
+    "detector_budget_periods": 600.0, "policy_budget_periods": 600.0}
 
 CONDITIONS = [{"name": "no_layer", "kind": "no_layer"}, {"name": "gripper_filter", "kind": "gripper_filter"},
               {"name": "layer", "kind": "detector"},
