@@ -14,7 +14,7 @@ import sys
 import draccus
 
 from safety_layer.configs import resolve_preset_path
-from safety_layer.demo.config import DemoConfig
+from safety_layer.demo.config import DemoConfig, check_demo_config
 from safety_layer.demo.pipeline import run_demo
 
 PRESET_FLAG = "--preset="
@@ -25,7 +25,7 @@ def parse_config(argv: list[str]) -> DemoConfig:
     presets = [a[len(PRESET_FLAG):] for a in argv if a.startswith(PRESET_FLAG)]
     rest = [a for a in argv if not a.startswith(PRESET_FLAG)]
     preset = resolve_preset_path("demo", presets[-1] if presets else "small")
-    return draccus.parse(DemoConfig, config_path=preset, args=rest)
+    return check_demo_config(draccus.parse(DemoConfig, config_path=preset, args=rest))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -4,6 +4,10 @@ safety_layer/configs/demo/ (`small`, the default, and `full`)."""
 from dataclasses import dataclass, field
 from pathlib import Path
 
+# The operating points the demo can evaluate at: both calibrated on held-out nominal rollouts (max-F1
+# alarms on most nominal frames of this scene, docs/decisions/0001-detector-recipe.md).
+DEMO_THRESHOLDS = ("conformal", "conformal_rollout")
+
 
 @dataclass
 class DemoConfig:
@@ -32,16 +36,31 @@ class DemoConfig:
     detector_motion_camera_key: str | None = "observation.images.scene"
     # The conformal threshold needs >= 1/rate - 1 held-out nominal frames: a rate of 0.02 fits a small demo.
     detector_false_alarm_rate: float = 0.02
+    # The per-episode rate of the `conformal_rollout` point: needs >= 1/rate - 1 held-out nominal episodes.
+    detector_rollout_false_alarm_rate: float = 0.1
+    # The stored operating point every evaluation of the demo uses: one of DEMO_THRESHOLDS.
+    detector_threshold: str = "conformal_rollout"
     # The safety-fit-success-model recipe: a YAML path or the name of a shipped safety preset.
     success_model_config: str = "fit_success_model_bowl"
     # Fewer policy successes than this in the nominal rollouts: fit the success model on the expert demos.
     min_policy_successes: int = 5
     # The evaluation: a safety-bench protocol (a YAML path or a shipped name), its dev split, and the
     # suites of it to run (None: all). Its `nominal_suite` and the suite named by `anomalies` make the table.
-    protocol: str = "demo-v1"
+    protocol: str = "demo-v2"
     bench_suites: list[str] | None = None
     # Worker processes for the evaluation's episodes (None: one per core).
     workers: int | None = None
     # Replay the instructive episodes with Rerun recordings (a recovery that worked, one that did not, a
     # false alarm).
     replay_instructive: bool = True
+
+
+def check_demo_config(cfg: DemoConfig) -> DemoConfig:
+    """`cfg`, or a ValueError naming the flag out of range (before a step runs, not when the bench loads)."""
+    if cfg.detector_threshold not in DEMO_THRESHOLDS:
+        raise ValueError(f"--detector_threshold={cfg.detector_threshold!r}: the demo evaluates at one of its "
+                         f"detector's conformal points, {' or '.join(DEMO_THRESHOLDS)}")
+    for name in ("detector_false_alarm_rate", "detector_rollout_false_alarm_rate"):
+        if not 0.0 < getattr(cfg, name) < 1.0:
+            raise ValueError(f"--{name}={getattr(cfg, name)}: a false-alarm rate in (0, 1), e.g. 0.1")
+    return cfg

@@ -113,16 +113,19 @@ def _success_model_source(data: Path, min_successes: int) -> list[str]:
     return ["--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}"]
 
 
-def _detector_rollouts(data: Path, false_alarm_rate: float) -> list[str]:
+def _detector_rollouts(data: Path, false_alarm_rate: float, rollout_false_alarm_rate: float) -> list[str]:
     """The policy's successful nominal rollouts join the bank and calibrate the threshold, as in the
     paper. When a short schedule left too few of them for the held-out half to certify the false-alarm
-    rate (ceil(1 / rate) - 1 frames, whichever episodes the split holds out), the bank and threshold come
-    from the expert demos alone."""
+    rates (ceil(1 / rate) - 1 frames, whichever episodes the split holds out, and as many episodes for the
+    per-episode rate), the bank and threshold come from the expert demos alone."""
     lengths = _successful_rollout_lengths(data)
-    needed = math.ceil(1 / false_alarm_rate) - 1
-    if fewest_calibration_frames(lengths, CALIBRATION_FRACTION) < needed:
+    frames_needed = math.ceil(1 / false_alarm_rate) - 1
+    episodes_needed = math.ceil(1 / rollout_false_alarm_rate) - 1
+    held_episodes = held_out_count(len(lengths), CALIBRATION_FRACTION) if len(lengths) >= 2 else 0
+    if fewest_calibration_frames(lengths, CALIBRATION_FRACTION) < frames_needed or held_episodes < episodes_needed:
         tqdm.write(f"[note] {len(lengths)} successful nominal rollouts ({int(lengths.sum())} frames) cannot "
-                   f"calibrate a {false_alarm_rate} false-alarm rate (a held-out half needs {needed} frames): "
+                   f"calibrate a {false_alarm_rate} false-alarm rate per frame and {rollout_false_alarm_rate} per "
+                   f"episode (a held-out half needs {frames_needed} frames and {episodes_needed} episodes): "
                    "the detector's bank and threshold come from the expert demos alone")
         return []
     return ["--rollouts.repo_id=local/demo_nominal", f"--rollouts.root={data / 'nominal'}",
@@ -160,10 +163,10 @@ def bench_dir(cfg: DemoConfig) -> Path:
 def artifact_flags(cfg: DemoConfig) -> list[str]:
     """The policy, detector and success model flags every evaluation of this demo takes."""
     out = cfg.output_dir.resolve()
-    # The conformal point: max-F1 alarms on most nominal frames of this scene
-    # (docs/decisions/0001-detector-recipe.md).
-    return [f"--policy.path={policy_path(cfg)}", f"--detector.path={out / 'detector'}", "--detector.threshold=conformal",
-            f"--success_model.path={out / 'success_model'}"]
+    # A conformal point, never max-F1: that alarms on most nominal frames of this scene
+    # (docs/decisions/0001-detector-recipe.md); the demo's per-episode one, docs/decisions/0029-demo-threshold.md.
+    return [f"--policy.path={policy_path(cfg)}", f"--detector.path={out / 'detector'}",
+            f"--detector.threshold={cfg.detector_threshold}", f"--success_model.path={out / 'success_model'}"]
 
 
 def build_steps(cfg: DemoConfig) -> list[Step]:
@@ -200,9 +203,12 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
              data / "anomalous", cfg.n_anomalous_rollouts * SECONDS_PER["anomalous_rollout"]),
         Step("train the detector", lambda: [_script("safety-train-detector"), f"--config_path={detector_config}",
                                             "--dataset.repo_id=local/demo_expert", f"--dataset.root={data / 'expert'}",
-                                            *_detector_rollouts(data, cfg.detector_false_alarm_rate),
+                                            *_detector_rollouts(data, cfg.detector_false_alarm_rate,
+                                                                cfg.detector_rollout_false_alarm_rate),
                                             "--val.repo_id=local/demo_anomalous", f"--val.root={data / 'anomalous'}",
                                             f"--threshold.false_alarm_rate={cfg.detector_false_alarm_rate}",
+                                            "--threshold.rollout_false_alarm_rate="
+                                            f"{cfg.detector_rollout_false_alarm_rate}",
                                             *_camera_flags(cfg.detector_camera_keys,
                                                            cfg.detector_motion_camera_key),
                                             f"--output_dir={out / 'detector'}"],

@@ -33,9 +33,9 @@ def episode(seed: int, success: bool, outcome: str = "", anomalous: bool = False
 
 
 def write_bench(out: Path) -> dict:
-    """A finished demo-v1 bench run of 3 paired seeds: the layer recovers seed 1, gives up on seed 2 (an
+    """A finished demo-v2 bench run of 3 paired seeds: the layer recovers seed 1, gives up on seed 2 (an
     unsafe ending), and alarms falsely on nominal seed 1, which the bare policy won."""
-    protocol, path = load_protocol("demo-v1")
+    protocol, path = load_protocol("demo-v2")
     units = {
         (0, "nominal", "no_layer"): [episode(0, True), episode(1, True), episode(2, False)],
         (0, "nominal", "layer"): [episode(0, True), episode(1, False, "timeout", alarm=3, stages=["ER1"], false_onsets=1),
@@ -63,7 +63,7 @@ def test_the_steps_chain_outputs_to_inputs_and_the_evaluation_is_a_paired_bench(
     bench = steps[-1].command
     assert policy in steps[2].command and policy in bench
     assert f"--detector.path={(tmp_path / 'detector').resolve()}" in bench
-    assert "--split=dev" in bench and f"--protocol={preset_dir('bench') / 'demo-v1.yaml'}" in bench
+    assert "--split=dev" in bench and f"--protocol={preset_dir('bench') / 'demo-v2.yaml'}" in bench
     assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in steps[1].command
     # Presets by name resolve to the shipped files, so the demo runs from any working directory; the
     # recipe's own schedule unless policy_steps is given.
@@ -86,6 +86,14 @@ def test_the_full_preset_is_the_reported_schedule_and_flags_override_it(tmp_path
     assert "--suites=nominal,paper" in bench and "--workers=3" in bench
     with pytest.raises(FileNotFoundError, match="small"):
         parse_config(["--preset=no-such-schedule"])
+
+
+def test_an_operating_point_the_demo_cannot_evaluate_at_fails_before_anything_runs():
+    assert parse_config(["--detector_threshold=conformal"]).detector_threshold == "conformal"
+    with pytest.raises(ValueError, match="--detector_threshold='max_f1'.*conformal or conformal_rollout"):
+        parse_config(["--detector_threshold=max_f1"])
+    with pytest.raises(ValueError, match="--detector_rollout_false_alarm_rate=1.5"):
+        parse_config(["--detector_rollout_false_alarm_rate=1.5"])
 
 
 def test_preset_paths_are_taken_as_given_and_unknown_names_fail_with_the_choices(tmp_path, monkeypatch):
@@ -133,6 +141,8 @@ def test_finished_steps_are_cached_and_the_end_names_the_episodes_to_open(tmp_pa
     assert [next(a for a in r if a.startswith("--seed=")) for r in replays] == ["--seed=1", "--seed=2", "--seed=1"]
     assert "--anomalies=paper" in replays[0] and not any(a.startswith("--anomalies") for a in replays[2])
     assert all("--rerun=true" in r and "--eval.n_episodes=1" in r for r in replays)
+    # The bench and the replays judge at the same operating point, the demo's per-episode one.
+    assert all("--detector.threshold=conformal_rollout" in r for r in ran[1:])
     assert f"rerun {(tmp_path / 'episodes/recovered/rerun/episode_000.rrd').resolve()}" in summary
     assert "layer gains +33 points over no layer and +33 over a blind pause" in summary
     assert (tmp_path / "summary.md").read_text() == summary
@@ -200,15 +210,17 @@ def test_detector_bank_takes_the_policy_rollouts_only_when_enough_succeeded(tmp_
     detector_step = next(s for s in pipeline.build_steps(DemoConfig(output_dir=tmp_path))
                          if s.name == "train the detector")
     rollouts = f"--rollouts.root={(tmp_path / 'datasets/nominal').resolve()}"
-    # The demo's 2 % rate needs 49 calibration frames, and half of 3 successful rollouts is 2 of them:
-    # 2 x 30 frames can certify it; 20 + 21 cannot (a fresh-clone demo once failed on 41); 1 cannot split.
-    for lengths, uses_rollouts in (([30, 30, 30], True), ([20, 21, 30], False), ([100], False)):
+    # The demo's 2 % per-frame rate needs 49 calibration frames and its 10 % per-episode rate 9 episodes,
+    # from the held-out half: 18 successful rollouts of 30 frames can certify both; 17 hold out 8
+    # episodes; 18 of 5 frames hold out 45 frames (a fresh-clone demo once failed on 41); 1 cannot split.
+    for lengths, uses_rollouts in (([30] * 18, True), ([30] * 17, False), ([5] * 18, False), ([100], False)):
         monkeypatch.setattr(pipeline, "_successful_rollout_lengths", lambda data, n=lengths: np.array(n))
         command = detector_step.command()
         assert f"--dataset.root={(tmp_path / 'datasets/expert').resolve()}" in command
         assert (rollouts in command) == uses_rollouts
         assert "--camera_keys=[observation.images.wrist,observation.images.scene]" in command
         assert "--motion.camera_key=observation.images.scene" in command
+        assert {"--threshold.false_alarm_rate=0.02", "--threshold.rollout_false_alarm_rate=0.1"} <= set(command)
     wrist_only = next(s for s in pipeline.build_steps(DemoConfig(
         output_dir=tmp_path, detector_camera_keys=["observation.images.wrist"])) if s.name == "train the detector")
     command = wrist_only.command()
@@ -239,9 +251,14 @@ def test_successful_rollout_lengths_are_read_from_the_recorded_dataset(tmp_path)
     assert pipeline._successful_rollout_lengths(tmp_path).tolist() == [5, 3]
 
 
-def test_the_shipped_demo_protocol_keeps_its_seeds_apart_from_the_benchmarks():
-    demo, _ = load_protocol("demo-v1")
+def test_the_shipped_demo_protocols_keep_their_seeds_apart_from_the_benchmarks_and_each_other():
     bowl, _ = load_protocol("bowl-v1")
-    for split in ("dev", "test"):
-        assert set(demo.seed_range(split)).isdisjoint(set(bowl.seed_range("dev")) | set(bowl.seed_range("test")))
-    assert json.dumps(sorted(c.kind for c in demo.conditions)) == '["blind", "detector", "no_layer"]'
+    v1, _ = load_protocol("demo-v1")
+    v2, _ = load_protocol("demo-v2")
+    for demo in (v1, v2):
+        for split in ("dev", "test"):
+            assert set(demo.seed_range(split)).isdisjoint(set(bowl.seed_range("dev")) | set(bowl.seed_range("test")))
+        assert json.dumps(sorted(c.kind for c in demo.conditions)) == '["blind", "detector", "no_layer"]'
+    # demo-v1's dev seeds were looked at while choosing the demo's threshold (0029): v2's are fresh.
+    assert set(v2.seed_range("dev")).isdisjoint(set(v1.seed_range("dev")) | set(v1.seed_range("test")))
+    assert load_protocol(DemoConfig().protocol)[0].name == "demo-v2"

@@ -14,6 +14,9 @@ detector_config: cpu-small-bowl
 detector_camera_keys: [observation.images.wrist, observation.images.scene]
 detector_motion_camera_key: observation.images.scene
 detector_false_alarm_rate: 0.01
+detector_rollout_false_alarm_rate: 0.05
+# The README's results' operating point.
+detector_threshold: conformal
 success_model_config: fit_success_model_bowl
 protocol: bowl-v1
 bench_suites: [nominal, paper]

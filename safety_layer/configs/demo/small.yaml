@@ -14,6 +14,10 @@ detector_config: cpu-fast
 detector_camera_keys: [observation.images.wrist, observation.images.scene]
 detector_motion_camera_key: observation.images.scene
 detector_false_alarm_rate: 0.02
+# At most about 1 in 10 nominal episodes alarmed: the per-episode conformal point, from the 12-14
+# held-out successful rollouts (docs/decisions/0029-demo-threshold.md).
+detector_rollout_false_alarm_rate: 0.1
+detector_threshold: conformal_rollout
 success_model_config: fit_success_model_bowl
-protocol: demo-v1
+protocol: demo-v2
 replay_instructive: true
