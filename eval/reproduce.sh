@@ -25,22 +25,8 @@ N_EPISODES=${N_EPISODES:-50}
 RUNS=("$@")
 [[ ${#RUNS[@]} -gt 0 ]] || RUNS=(octo act_queue act_every_step)
 
-step() {  # DONE LOG COMMAND...: runs COMMAND into LOG unless DONE exists; a dry run prints it
-    local done=$1 log=$2
-    shift 2
-    if [[ $DRY_RUN == 1 ]]; then
-        printf '%q ' "$@" | sed 's/ $//'
-        echo
-        return
-    fi
-    if [[ -e $done ]]; then
-        echo "[done] $done"
-        return
-    fi
-    mkdir -p "$(dirname "$log")"
-    echo "[run] $* > $log"
-    "$@" > "$log" 2>&1
-}
+# shellcheck source=eval/step.sh
+source eval/step.sh
 
 record_expert() {  # NAME N_EPISODES SEED [bowl-record flags...]
     local name=$1 n=$2 seed=$3

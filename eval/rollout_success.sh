@@ -21,21 +21,8 @@ OUT=${OUT:-outputs/rollout_success}
 SEED=${SEED:-8500000}
 N_EPISODES=${N_EPISODES:-50}
 
-step() {  # DONE LOG COMMAND...: runs COMMAND into LOG unless DONE exists; a dry run prints it
-    local done=$1 log=$2
-    shift 2
-    if [[ $DRY_RUN == 1 ]]; then  # one write per line: two steps print at once
-        printf '%s\n' "$(printf '%q ' "$@" | sed 's/ $//')"
-        return
-    fi
-    if [[ -e $done ]]; then
-        echo "[done] $done"
-        return
-    fi
-    mkdir -p "$(dirname "$log")"
-    echo "[run] $* > $log"
-    "$@" > "$log" 2>&1
-}
+# shellcheck source=eval/step.sh
+source eval/step.sh
 
 step "$DEMO/datasets/nominal/.demo_done" "$OUT/demo.log" uv run safety-demo --output_dir="$DEMO" \
     --replay_instructive=false
