@@ -34,11 +34,12 @@ from safety_layer.evaluation.bench.protocol import load_protocol
 # The share of the successful policy rollouts that calibrates the detector's threshold (the rest joins
 # its bank).
 CALIBRATION_FRACTION = 0.5
-# Rough seconds per unit of work on an idle 2-core machine, for the ETA only (docs/decisions/
-# 0028-demo-schedule.md); the ETA rescales them by how long the finished steps actually took.
-SECONDS_PER = {"expert_episode": 1.5, "rollout": 3.7, "anomalous_rollout": 6.9, "detector": 150.0,
-               "success_model": 27.0, "bench_episode": 4.8, "replay": 30.0}
-SECONDS_PER_POLICY_STEP = {"act": 1.1, "octo": 0.33}
+# Rough seconds per unit of work on an idle 2-core machine (one at a time), for the ETA only: the
+# fresh-clone run of docs/decisions/0029-demo-threshold.md. The ETA rescales them by how long the
+# finished steps actually took.
+SECONDS_PER = {"expert_episode": 0.85, "rollout": 2.6, "anomalous_rollout": 5.4, "detector": 116.0,
+               "success_model": 11.0, "bench_episode": 3.5, "replay": 30.0}
+SECONDS_PER_POLICY_STEP = {"act": 0.78, "octo": 0.33}
 
 
 def _script(name: str) -> str:
