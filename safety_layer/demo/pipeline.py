@@ -35,8 +35,8 @@ from safety_layer.evaluation.bench.protocol import load_protocol
 # its bank).
 CALIBRATION_FRACTION = 0.5
 # Rough seconds per unit of work on an idle 2-core machine, for the ETA only: the fresh-clone run of
-# docs/decisions/0029-demo-threshold.md (the two rollout recordings ran side by side there). The ETA rescales them by how long the
-# finished steps actually took.
+# docs/decisions/0029-demo-threshold.md (the two rollout recordings ran side by side there). The ETA
+# rescales them by how long the finished steps actually took.
 SECONDS_PER = {"expert_episode": 0.85, "rollout": 2.6, "anomalous_rollout": 5.4, "detector": 116.0,
                "success_model": 11.0, "bench_episode": 3.5, "replay": 30.0}
 SECONDS_PER_POLICY_STEP = {"act": 0.78, "octo": 0.33}
