@@ -4,6 +4,7 @@ A single spurious "open" from a stochastic policy drops the held object, and tha
 the paper therefore opens only when at least 3 of the last 5 commands say so (Sec. IV-B).
 """
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -17,13 +18,23 @@ class GripperFilterConfig:
     open_value: float = 1.0
     closed_value: float = 0.0
     enabled: bool = True
+    # The gripper's command when an episode starts, as the robot's gripper stands at reset: the filter
+    # begins with `window` votes for it. None begins with no votes, so closed (the bowl's apple starts in
+    # hand). An open gripper at reset needs it, or the filter closes it on the first step
+    # (docs/decisions/0030-door-gripper-start.md).
+    start_command: float | None = None
+
+    def __post_init__(self):
+        if self.start_command is not None and not math.isfinite(self.start_command):
+            raise ValueError(f"gripper.start_command={self.start_command}: a finite command, or null to start closed")
 
 
 class GripperMajorityFilter:
     """Opens when at least `open_votes` of the last `window` commands say open, else closes.
 
     Missing votes (fewer than `window` commands since reset) count as "closed": holding on is the
-    safe default. Pass `prefill` to `reset` to start from a known gripper state instead.
+    safe default. `start_command`, or `prefill` passed to `reset`, starts from a known gripper state
+    instead.
     """
 
     def __init__(
@@ -33,18 +44,20 @@ class GripperMajorityFilter:
         open_threshold: float = 0.5,
         open_value: float = 1.0,
         closed_value: float = 0.0,
+        start_command: float | None = None,
     ):
         if not (1 <= open_votes <= window):
             raise ValueError(f"gripper filter needs 1 <= open_votes <= window, got {open_votes} of {window}")
         self.window, self.open_votes = window, open_votes
         self.open_threshold, self.open_value, self.closed_value = open_threshold, open_value, closed_value
+        self.start_command = start_command
         self._votes: deque[bool] = deque(maxlen=window)
-        self._current = closed_value
+        self.reset()
 
     @classmethod
     def from_config(cls, config: GripperFilterConfig) -> "GripperMajorityFilter":
         return cls(config.window, config.open_votes, config.open_threshold, config.open_value,
-                   config.closed_value)
+                   config.closed_value, config.start_command)
 
     @property
     def current(self) -> float:
@@ -58,8 +71,10 @@ class GripperMajorityFilter:
         return self._current
 
     def reset(self, prefill: float | None = None) -> None:
+        """Forgets the votes; then `prefill` (default `start_command`) fills the window, when given."""
         self._votes.clear()
         self._current = self.closed_value
+        prefill = self.start_command if prefill is None else prefill
         if prefill is not None:
             for _ in range(self.window):
                 self(prefill)

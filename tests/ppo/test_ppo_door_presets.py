@@ -5,6 +5,7 @@ import numpy as np
 from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot_env_door import DoorEnvConfig
 from lerobot_env_door.layout import START_HIGH, START_LOW
+from lerobot_env_door.scene import FINGER_OPEN
 from lerobot_policy_ppo.state_env import make_raw_env, observation_dim
 from lerobot_policy_ppo.train import TrainPPOConfig
 
@@ -29,6 +30,9 @@ def test_door_layer_preset_matches_the_door_env():
     finally:
         env.close()
     layout, envelope = layer.layout, layer.envelope
+    # The gripper starts open (both fingers at FINGER_OPEN), so the filter must too (0030).
+    assert observation["agent_pos"][6] >= 1.9 * FINGER_OPEN
+    assert layer.gripper.start_command >= layer.gripper.open_threshold
     assert layout.action_dim == low.shape[0] and layout.state_dim == observation["agent_pos"].shape[0]
     assert high[layout.gripper_action_index] == envelope.gripper_high
     motion = layout.motion_indices

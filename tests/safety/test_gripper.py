@@ -1,4 +1,6 @@
-from safety_layer.gripper import GripperMajorityFilter
+import pytest
+
+from safety_layer.gripper import GripperFilterConfig, GripperMajorityFilter
 
 
 def test_opens_only_with_three_of_last_five_open_votes():
@@ -21,3 +23,19 @@ def test_threshold_configurable_and_prefill():
     assert f(0.7) == 0.0 and f(0.9) == 0.0 and f(0.95) == 1.0
     f.reset(prefill=1.0)
     assert f.current == 1.0 and f(0.0) == 1.0 and f(0.0) == 0.0
+
+
+def test_start_command_starts_every_episode_from_the_gripper_at_reset():
+    config = GripperFilterConfig(start_command=1.0)  # the door's Panda starts with its gripper open
+    f = GripperMajorityFilter.from_config(config)
+    assert f.current == 1.0 and f(1.0) == 1.0  # an open gripper is not closed by the first command
+    assert [f(0.0) for _ in range(3)] == [1.0, 1.0, 0.0]  # closing takes the same majority as opening
+    f.reset()
+    assert f.current == 1.0
+    f.reset(prefill=0.0)  # an explicit prefill (the layer's hold) wins
+    assert f.current == 0.0
+
+
+def test_start_command_must_be_finite():
+    with pytest.raises(ValueError, match="start_command"):
+        GripperFilterConfig(start_command=float("nan"))

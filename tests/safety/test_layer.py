@@ -12,6 +12,7 @@ from reach_kit import LAYOUT, ReachEnv, lerobot_obs, make_policy, make_processor
 from safety_layer.detector import MultiCameraDetector
 from safety_layer.evaluation.metrics import episode_metrics, safety_metrics
 from safety_layer.evaluation.stats import paired_comparison
+from safety_layer.gripper import GripperFilterConfig
 from safety_layer.layer import SafetyLayer
 from safety_layer.layer_config import SafetyLayerConfig
 from safety_layer.recovery.ladder import RecoveryConfig, Stage
@@ -441,6 +442,17 @@ def test_an_alarm_during_the_release_pause_keeps_the_gripper_closed_and_starts_t
     assert records[6].release == Release.ENDED_BY_ALARM and records[6].decision == Decision.RECOVERY_MOTION
     assert records[6].event.startswith("release pause alarm: anomaly -> ER1")
     assert not layer.monitor.release_pausing  # the ladder ended the pause: the policy must ask again
+
+
+def test_a_gripper_that_starts_open_is_neither_closed_nor_paused_when_the_policy_keeps_it_open(obs):
+    # The door's Panda starts open: from a closed start the filter would close it for two steps, then
+    # open it and begin a release pause. With start_command it stays open and the policy drives throughout.
+    layer = make_layer(release_pause_s=0.2, gripper=GripperFilterConfig(start_command=1.0))
+    records = run_gripper_script(layer, obs, [1.0] * 8)
+    assert [r.gripper_filtered for r in records] == [1.0] * 8
+    assert all(r.release == Release.NONE and r.policy_action is not None for r in records)
+    layer = make_layer(release_pause_s=0.2)  # the closed start, for contrast
+    assert Release.PAUSE_BEGAN in [r.release for r in run_gripper_script(layer, obs, [1.0] * 8)]
 
 
 class OpeningPolicyMixin:
