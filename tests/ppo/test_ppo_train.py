@@ -79,3 +79,18 @@ def test_wall_clock_budget_stops_training_with_a_final_checkpoint(tmp_path):
     history = train(cfg).history
     assert 0 < history[-1]["timesteps"] < 1_000_000
     assert (cfg.output_dir / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
+
+
+def test_training_stops_at_the_first_evaluation_that_reaches_the_success_target(tmp_path):
+    cfg = toy_config(tmp_path, total_timesteps=1_000_000, every_steps=512, n_episodes=10)
+    cfg.eval.stop_at_success_rate = 0.3
+    history = train(cfg).history
+    reached = [entry["timesteps"] for entry in history[1:] if entry["success_rate"] >= 0.3]
+    assert reached and reached[0] == history[-1]["timesteps"] < 1_000_000  # the first one that reached it
+    info = json.loads((cfg.output_dir / "train_info.json").read_text())
+    assert info["best"]["success_rate"] >= 0.3
+
+
+def test_config_rejects_a_success_target_outside_zero_to_one():
+    with pytest.raises(ValueError, match="stop_at_success_rate"):
+        TrainPPOConfig(env=ToyReachEnvConfig(), eval=EvalSchedule(stop_at_success_rate=1.5))

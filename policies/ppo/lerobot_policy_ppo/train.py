@@ -11,6 +11,7 @@ docs/decisions/0023-ppo-policy.md.
 
 import json
 import logging
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from functools import partial
@@ -60,6 +61,9 @@ class EvalSchedule:
     every_steps: int = 50_000
     n_episodes: int = 20
     seed: int = 1_000_000
+    # Training stops once an evaluation reaches this success rate (SB3's StopTrainingOnRewardThreshold, on
+    # success instead of return); None trains to total_timesteps or max_train_s.
+    stop_at_success_rate: float | None = None
 
 
 @dataclass
@@ -85,6 +89,9 @@ class TrainPPOConfig:
             raise ValueError(f"--vec_env={self.vec_env!r}: use one of {VEC_ENVS}")
         if self.n_envs < 1:
             raise ValueError(f"--n_envs={self.n_envs}: must be >= 1")
+        target = self.eval.stop_at_success_rate
+        if target is not None and not 0.0 < target <= 1.0:
+            raise ValueError(f"--eval.stop_at_success_rate={target}: a success rate in (0, 1], or null to train on")
         if (self.ppo.n_steps * self.n_envs) % self.ppo.batch_size:
             raise ValueError(f"--ppo.batch_size={self.ppo.batch_size} must divide n_steps x n_envs = "
                              f"{self.ppo.n_steps * self.n_envs} (one rollout), so no minibatch is truncated")
@@ -133,7 +140,10 @@ class PeriodicEvaluation(BaseCallback):
     def _on_step(self) -> bool:
         if self.num_timesteps >= self.next_eval:
             self.next_eval += self.cfg.eval.every_steps
-            self.evaluate_and_save()
+            target = self.cfg.eval.stop_at_success_rate
+            if self.evaluate_and_save().success_rate >= (math.inf if target is None else target):
+                logging.info("success rate %.2f reached: training stops", target)
+                return False
         budget = self.cfg.max_train_s
         return budget is None or time.monotonic() - self.start < budget  # False stops SB3's learn()
 

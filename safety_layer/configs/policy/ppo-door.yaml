@@ -38,6 +38,8 @@ eval:
   every_steps: 25000
   n_episodes: 20
   seed: 1000000
+  # Stop at the first evaluation with all 20 successes (about 150k steps, 5 min on an idle machine).
+  stop_at_success_rate: 1.0
 n_envs: 4
 vec_env: subproc
 normalize_reward: true
