@@ -1,4 +1,4 @@
-# Sourced by eval/reproduce.sh and eval/rollout_success.sh: their cached steps. Needs DRY_RUN set.
+# Sourced by the eval/*.sh scripts: their cached steps. Needs DRY_RUN set.
 
 step() {  # DONE LOG COMMAND...: runs COMMAND into LOG unless DONE exists; a dry run prints it
     local done=$1 log=$2
@@ -14,4 +14,10 @@ step() {  # DONE LOG COMMAND...: runs COMMAND into LOG unless DONE exists; a dry
     mkdir -p "$(dirname "$log")"
     echo "[run] $* > $log"
     "$@" > "$log" 2>&1
+}
+
+step_marked() {  # MARKER LOG COMMAND...: step, for a command whose outputs appear before it ends (a trainer
+    local marker=$1  # that checkpoints as it goes): MARKER is written once COMMAND has succeeded
+    step "$@"
+    [[ $DRY_RUN == 1 || -e $marker ]] || touch "$marker"
 }

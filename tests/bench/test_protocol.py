@@ -85,3 +85,20 @@ def test_shard_flags_out_of_range_are_refused():
                            ("0/0", "n >= 1"), ("1/5", "the protocol has 4 shards"), ("a/b", "expected i/n")]:
         with pytest.raises(ProtocolError, match=message):
             parse_shard(value, 4)
+
+
+def test_the_door_protocol_names_the_door_suites_and_holds_out_the_unseen_types():
+    import yaml
+    from lerobot_env_door import suites
+
+    protocol, path = load_protocol("door-v1")
+    assert protocol.env_type == "door" and protocol.unsafe_outcomes == ["collision"]
+    check_test_seeds(protocol, path, REPO / "eval" / "results")
+    suite_dir = Path(next(iter(suites.__path__)))  # a folder of YAML files, not a module
+
+    def injectors(name: str) -> set[str]:
+        return set(yaml.safe_load((suite_dir / f"{name}.yaml").read_text())["injectors"])
+
+    assert set(protocol.design_types) == injectors("paper")
+    assert injectors("unseen").isdisjoint(protocol.design_types)
+    assert {s.anomalies for s in protocol.suites} == {None, "paper", "unseen", "paper_persistent"}
