@@ -93,7 +93,9 @@ def test_the_door_protocol_names_the_door_suites_and_holds_out_the_unseen_types(
 
     protocol, path = load_protocol("door-v1")
     assert protocol.env_type == "door" and protocol.unsafe_outcomes == ["collision"]
-    check_test_seeds(protocol, path, REPO / "eval" / "results")
+    # Its test split has been run once, for the committed result: a second run is refused.
+    with pytest.raises(ProtocolError, match=r"9200000-9200049 in .*door_v1/test/per_episode"):
+        check_test_seeds(protocol, path, REPO / "eval" / "results")
     suite_dir = Path(next(iter(suites.__path__)))  # a folder of YAML files, not a module
 
     def injectors(name: str) -> set[str]:

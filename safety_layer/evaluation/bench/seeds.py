@@ -1,9 +1,10 @@
 """The overlap rule of `--split=test`: its seeds are used by no dev seed and no committed result
 (docs/decisions/0024-benchmark-protocol.md).
 
-Committed results store their seeds two ways: an eval_info.json's `per_episode[].seed` (exact), and the
-commands in RUN.md and other text files (`--seed=S` with `--eval.n_episodes=N` or `--n_episodes=N` in
-the same command: the seeds S .. S + N - 1; S alone without a count).
+Committed results store their seeds three ways, each read exactly but the last: an eval_info.json's
+`per_episode[].seed`, a safety-bench run's episode records (`per_episode/SUITE/CONDITION.json`, a shard's
+`episodes`), and the commands in RUN.md and other text files (`--seed=S` with `--eval.n_episodes=N` or
+`--n_episodes=N` in the same command: the seeds S .. S + N - 1; S alone without a count).
 """
 
 import json
@@ -15,18 +16,26 @@ from safety_layer.evaluation.bench.protocol import BenchProtocol, ProtocolError
 _SEED = re.compile(r"--seed[= ](\d+)")
 _COUNT = re.compile(r"n_episodes[= ](\d+)")
 TEXT_SUFFIXES = (".md", ".sh", ".txt")
+# The keys under which result files list their episodes: eval_info.json's, a bench shard's.
+EPISODE_LISTS = ("per_episode", "episodes")
 
 
-def _json_seeds(value) -> set[int]:
+def _episode_seeds(records: list) -> set[int]:
+    return {e["seed"] for e in records if isinstance(e, dict) and isinstance(e.get("seed"), int)}
+
+
+def _json_seeds(value, top: bool = False) -> set[int]:
     if isinstance(value, dict):
         seeds = set()
         for key, item in value.items():
-            if key == "per_episode" and isinstance(item, list):
-                seeds |= {e["seed"] for e in item if isinstance(e, dict) and isinstance(e.get("seed"), int)}
+            if key in EPISODE_LISTS and isinstance(item, list):
+                seeds |= _episode_seeds(item)
             else:
                 seeds |= _json_seeds(item)
         return seeds
     if isinstance(value, list):
+        if top and value and all(isinstance(e, dict) and "episode_ix" in e for e in value):
+            return _episode_seeds(value)  # a bench's per_episode/SUITE/CONDITION.json
         return set().union(*(_json_seeds(v) for v in value)) if value else set()
     return set()
 
@@ -47,7 +56,7 @@ def committed_seeds(root: Path) -> dict[Path, set[int]]:
     for path in sorted(p for p in Path(root).rglob("*") if p.is_file()):
         if path.suffix == ".json":
             try:
-                seeds = _json_seeds(json.loads(path.read_text()))
+                seeds = _json_seeds(json.loads(path.read_text()), top=True)
             except (json.JSONDecodeError, UnicodeDecodeError):
                 continue
         elif path.suffix in TEXT_SUFFIXES:
