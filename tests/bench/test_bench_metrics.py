@@ -8,11 +8,12 @@ from safety_layer.evaluation.bench import metrics as m
 
 
 def episode(seed=0, success=True, steps=30, outcome="success", onset=None, delay=None, first_alarm=None,
-            cleared=None, first_release=None, false_onsets=0, types=None):
+            cleared=None, first_release=None, false_onsets=0, types=None, stages=None, last_stage="NONE"):
     return {"seed": seed, "success": success, "steps": steps, "outcome": outcome, "gt_anomalous": onset is not None,
             "gt_onset_step": onset, "detection_delay_steps": delay, "first_alarm_step": first_alarm,
             "gt_cleared_step": cleared, "first_release_step": first_release, "false_alarm_onsets": false_onsets,
-            "anomaly_types": types or ([] if onset is None else ["occluder"])}
+            "anomaly_types": types or ([] if onset is None else ["occluder"]), "stage_attempts": stages or {},
+            "last_stage": last_stage}
 
 
 @st.composite
@@ -97,3 +98,16 @@ def test_the_tight_budget_is_twice_the_median_successful_nominal_length():
     eps = [episode(0, steps=30), episode(1, steps=34), episode(2, steps=200, success=False)]
     assert m.median_nominal_length(eps) == 32.0 and m.tight_budget(eps, 2.0) == 64
     assert m.median_nominal_length([episode(0, success=False, steps=9)]) == 9.0  # none succeeded: all
+
+
+def test_the_stage_table_counts_each_stages_attempts_and_the_episodes_won_after_it_last():
+    ladder = {"ER1": 0, "ER2": 0, "ER3": 0, "GIVE_UP": 0}
+    eps = [episode(0, stages=ladder),  # the ladder never ran: a success, but no stage's
+           episode(1, onset=2, stages={**ladder, "ER1": 2}, last_stage="ER1"),
+           episode(2, onset=2, stages={**ladder, "ER1": 1, "ER2": 1, "ER3": 1}, last_stage="ER3"),
+           episode(3, onset=2, success=False, outcome="table", stages={**ladder, "ER1": 1, "ER2": 1, "ER3": 2,
+                                                                          "GIVE_UP": 1}, last_stage="GIVE_UP")]
+    assert m.stage_table(eps) == {"ER1": {"attempts": 4, "successes": 1}, "ER2": {"attempts": 2, "successes": 0},
+                                  "ER3": {"attempts": 3, "successes": 1}, "GIVE_UP": {"attempts": 1, "successes": 0}}
+    assert m.cell_metrics(eps, ["table"], ["occluder"])["stages"] == m.stage_table(eps)
+    assert m.stage_table([episode(0), episode(1, onset=2)]) == {}  # no ladder (no layer): no table

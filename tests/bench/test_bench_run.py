@@ -65,6 +65,9 @@ def test_the_report_holds_every_condition_with_intervals_paired_tests_and_its_pr
     md = (out / "report.md").read_text()
     assert "## Suite `occluder`" in md and "| gripper_filter |" in md and "Tight budget" in md
     assert report["protocol"]["sha256"] in md and "Detector's share of the gain" in md
+    # Table V for the conditions with a ladder, none for the bare policy.
+    assert occluder["layer"]["stages"]["ER1"]["attempts"] >= 2 and occluder["no_layer"]["stages"] == {}
+    assert "Recovery stages (Table V)" in md and "| ER1 | " in md
     assert all((out / "plots" / f"{k}.png").stat().st_size > 1000 for k in ("success", "safe_endings"))
 
 

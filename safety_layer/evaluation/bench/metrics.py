@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from safety_layer.evaluation.stats import mcnemar_p, rate
+from safety_layer.recovery.ladder import RECOVERY_STAGES
 
 BUDGET_SPENT = "step budget spent"
 
@@ -94,7 +95,18 @@ def cell_metrics(episodes: list[dict], unsafe_outcomes: list[str], design_types:
         "fails_after_clear": rate(sum(fails_after_clear(e) for e in failures), len(failures)),
         "failures_by_outcome": {o: sum(e["outcome"] == o for e in failures)
                                 for o in sorted({e["outcome"] for e in failures})},
+        "stages": stage_table(episodes),
     }
+
+
+def stage_table(episodes: list[dict]) -> dict[str, dict[str, int]]:
+    """The paper's Table V for one condition: each recovery stage's attempts, and its successes (episodes
+    that succeeded with it as the last stage run); empty for a condition whose ladder never ran."""
+    if not any(e["stage_attempts"] for e in episodes):
+        return {}
+    return {s.name: {"attempts": sum(e["stage_attempts"].get(s.name, 0) for e in episodes),
+                     "successes": sum(e["success"] and e["last_stage"] == s.name for e in episodes)}
+            for s in RECOVERY_STAGES}
 
 
 def balanced_accuracy(tpr: dict, tnr: dict) -> float | None:

@@ -121,6 +121,14 @@ def markdown(report: dict) -> str:
                       "| Condition | Success | vs no layer | Safe endings |", "|---|---|---|---|"]
             lines += [f"| {c} | {_pc(r['success'])} | {_p(r['vs_no_layer'], 'success')} | {_pc(r['safe_endings'])} |"
                       for c, r in tight.items()]
+        staged = {c: r["stages"] for c, r in s["conditions"].items() if r.get("stages")}
+        if staged:
+            lines += ["", "Recovery stages (Table V): attempts / strategy successes (episodes won with the stage "
+                      "as the last one run)", "", "| Stage | " + " | ".join(staged) + " |",
+                      "|---|" + "---|" * len(staged)]
+            lines += [f"| {stage} | " + " | ".join(f"{t[stage]['attempts']} / {t[stage]['successes']}"
+                                                  for t in staged.values()) + " |"
+                      for stage in next(iter(staged.values()))]
         for layer, share in report["detector_share"].get(suite, {}).items():
             ci = share["ci95"]
             lines += ["", f"Detector's share of the gain, ({layer} − blind) / (oracle − blind): "
