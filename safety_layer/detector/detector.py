@@ -144,6 +144,10 @@ class AnomalyDetector(DetectorMember):
     def feature_dim(self) -> int:
         return self.bank.dim
 
+    def __getstate__(self) -> dict:
+        """Pickled without its traces (a cache TorchScript cannot pickle), e.g. from a training worker."""
+        return {**self.__dict__, "_traced": {}}
+
     def _feature_pass(self, x: torch.Tensor) -> torch.Tensor:
         """The trunk's feature pass, run as a TorchScript trace of it. A trace executes without holding
         Python's GIL, so scoring on the safety layer's worker thread no longer stalls a policy whose step

@@ -8,7 +8,9 @@ member joins on its camera's split frames, and the members' combination is calib
 
 import dataclasses
 import logging
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -146,10 +148,10 @@ class _SharedSplits:
     frame_indices: dict[str, tuple[np.ndarray, np.ndarray] | None]
     splits: EpisodeSplits
 
-    def check_same_frames(self, key: str, frames: TrainingFrames) -> None:
-        """Every camera's datasets must hold the same frames in the same order, or the splits would cut
-        the others elsewhere and the max over members be taken across moments."""
-        for name, indices in _frame_indices(frames).items():
+    def check_same_frames(self, key: str, frame_indices: dict[str, tuple[np.ndarray, np.ndarray] | None]) -> None:
+        """Every camera's datasets must hold the same frames in the same order (`_frame_indices`), or the
+        splits would cut the others elsewhere and the max over members be taken across moments."""
+        for name, indices in frame_indices.items():
             first = self.frame_indices[name]
             if (first is None) != (indices is None) or indices is not None and not all(
                     np.array_equal(a, b) for a, b in zip(first, indices, strict=True)):
@@ -179,12 +181,46 @@ def _train_camera(cfg: TrainDetectorConfig, camera_key: str, device: torch.devic
         shared = _SharedSplits(camera_key, _frame_indices(frames), split_datasets(
             frames, cfg.threshold.calibration_fraction, cfg.threshold.val_fit_fraction, cfg.seed))
     else:
-        shared.check_same_frames(camera_key, frames)
+        shared.check_same_frames(camera_key, _frame_indices(frames))
     split_frames = SplitFrames.of(frames, shared.splits)
     report_splits, test_source = _sources(cfg, split_frames)
     member = train_frame_member(cfg, camera_key, split_frames, report_splits, test_source, device,
                                 {"decode_s": decode_s})
     return member, split_frames, shared
+
+
+def _train_camera_alone(cfg: TrainDetectorConfig, camera_key: str) -> tuple[TrainedMember, SplitFrames, _SharedSplits]:
+    """`_train_camera` in a worker process of its own: its threads, device and splits set up as the
+    parent's would be, so it trains the member a sequential run would."""
+    if cfg.num_threads:
+        torch.set_num_threads(cfg.num_threads)
+    return _train_camera(cfg, camera_key, resolve_device(cfg.device))
+
+
+def _train_cameras(cfg: TrainDetectorConfig, keys: list[str], device: torch.device
+                   ) -> tuple[dict[str, TrainedMember], dict[str, SplitFrames]]:
+    """Each camera's frame member, on episode splits drawn from the first camera's frames: one after
+    another, or with `cfg.camera_workers` > 1 side by side in worker processes. The members are the same
+    either way: a worker draws the splits from the same episodes with the same seed, and that its
+    camera's frames are the first camera's is checked as in the sequential run."""
+    members: dict[str, TrainedMember] = {}
+    frames: dict[str, SplitFrames] = {}
+    if cfg.camera_workers == 1:
+        shared = None
+        for key in keys:
+            log.info("training the detector of camera %s", key)
+            members[key], frames[key], shared = _train_camera(cfg, key, device, shared)
+        return members, frames
+    workers = min(cfg.camera_workers, len(keys))
+    log.info("training the detectors of cameras %s, %d at a time", keys, workers)
+    # forkserver: a forked child of a process whose torch already ran threads can deadlock.
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+        results = dict(zip(keys, pool.map(_train_camera_alone, [cfg] * len(keys), keys), strict=True))
+    first = results[keys[0]][2]
+    for key in keys:
+        members[key], frames[key], shared = results[key]
+        first.check_same_frames(key, shared.frame_indices)
+    return members, frames
 
 
 def train_detector(cfg: TrainDetectorConfig) -> TrainedDetector:
@@ -227,13 +263,7 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> TrainedDetector:
     _check_camera_options(cfg)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
-    device = resolve_device(cfg.device)
-    members: dict[str, TrainedMember] = {}
-    frames: dict[str, SplitFrames] = {}
-    shared = None
-    for key in keys:
-        log.info("training the detector of camera %s", key)
-        members[key], frames[key], shared = _train_camera(cfg, key, device, shared)
+    members, frames = _train_cameras(cfg, keys, resolve_device(cfg.device))
     if cfg.motion.camera_key is not None:
         key = cfg.motion.camera_key
         log.info("training the temporal member of camera %s", key)

@@ -153,6 +153,9 @@ class TrainDetectorConfig:
     device: str = "auto"
     seed: int = 0
     num_threads: int | None = None
+    # Frame members (one per camera) trained side by side, each in a worker process of its own on
+    # `num_threads` threads; the same members as trained one after another (docs/decisions/0031-camera-workers.md).
+    camera_workers: int = 1
     batch_size: int = 64
     progress: bool = True
 
@@ -191,6 +194,7 @@ def check_ranges(cfg: "TrainDetectorConfig") -> None:
     b, d, k, t, mo = cfg.backbone, cfg.dino, cfg.bank, cfg.threshold, cfg.motion
     rules = {
         "batch_size": (cfg.batch_size, _count(1)), "num_threads": (cfg.num_threads, _count(1, optional=True)),
+        "camera_workers": (cfg.camera_workers, _count(1)),
         "backbone.arch": (b.arch, _one_of(sorted(FEATURE_DIMS))), "backbone.init": (b.init, _one_of(INITS)),
         "backbone.feature_layer": (b.feature_layer, _one_of(FEATURE_LAYERS)),
         "backbone.image_size": (b.image_size, _count(1)),

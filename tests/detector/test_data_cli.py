@@ -284,6 +284,28 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
         train_multi_camera(replace(cfg, sparse_scaling_cameras=["observation.images.front"]))
 
 
+def test_cameras_trained_side_by_side_give_the_members_trained_one_after_another(synth_video_datasets, tmp_path):
+    nominal, val = synth_video_datasets
+    args = [f"--dataset.root={nominal}", f"--val.root={val}", f"--camera_keys=[{CAM},observation.images.scene]",
+            "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8", "--dino.max_frames=16",
+            "--dino.n_local_views=0", "--dino.output_dim=256", "--threshold.false_alarm_rate=0.25",
+            "--num_threads=1", "--progress=false"]
+    detectors = {}
+    for workers in (1, 2):
+        cfg = draccus.parse(TrainDetectorConfig, args=[*args, f"--camera_workers={workers}",
+                                                       f"--output_dir={tmp_path / str(workers)}"])
+        detectors[workers] = load_detector(run(cfg))
+    one, two = detectors[1], detectors[2]
+    assert list(one.members) == list(two.members) and one.normalizers == two.normalizers
+    assert one.threshold == two.threshold
+    for key, member in one.members.items():
+        torch.testing.assert_close(member.bank.features, two.members[key].bank.features, rtol=0, atol=0)
+        for name, tensor in member.backbone.state_dict().items():
+            torch.testing.assert_close(tensor, two.members[key].backbone.state_dict()[name], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="camera_workers"):
+        check_ranges(replace(cfg, camera_workers=0))
+
+
 def _rank_ratio_by_hand(det, scores: dict) -> np.ndarray:
     """Each member's score / normalizer from 1 on, below it its -log10 p-value over that of the normalizer."""
     units = []

@@ -25,6 +25,9 @@ combination: rank_ratio
 device: auto
 # One thread: on a shared 2-core machine a second thread oversubscribes the cores (2.7x slower DINO steps).
 num_threads: 1
+# The camera members train side by side, one process per core: cpu-small-bowl's 200 expert episodes took
+# 812 s instead of 1372 s, the same artifacts byte for byte (docs/decisions/0031-camera-workers.md).
+camera_workers: 2
 backbone:
   arch: resnet18
   init: random
