@@ -7,7 +7,7 @@
 # Steps: ppo-train (ppo-door.yaml: stops at the first periodic evaluation with 20/20 successes) -> 80
 # nominal rollouts of its best checkpoint (the detector's bank and calibration, the success model's
 # start states) and 40 + 40 `paper` rollouts (the detector's validation and held-out test frames: the
-# guarded policy's own, docs/decisions/0030-door-gripper-start.md) -> the success model -> the
+# guarded policy's own, docs/decisions/0030-gripper-start.md) -> the success model -> the
 # detector (cpu-small-door, random-init trunk) -> safety-bench --protocol=door-v1 at the per-frame
 # conformal point. Environment: OUT (default outputs/door), SPLIT (dev). Every step is skipped when
 # its output exists, so a rerun resumes.

@@ -19,9 +19,9 @@ class GripperFilterConfig:
     closed_value: float = 0.0
     enabled: bool = True
     # The gripper's command when an episode starts, as the robot's gripper stands at reset: the filter
-    # begins with `window` votes for it. None begins with no votes, so closed (the bowl's apple starts in
-    # hand). An open gripper at reset needs it, or the filter closes it on the first step
-    # (docs/decisions/0030-door-gripper-start.md).
+    # begins with `window` votes for it. None begins with no votes, so closed (an object held at reset
+    # stays held). A gripper open at reset needs it, or the filter closes it on the first step
+    # (docs/decisions/0030-gripper-start.md).
     start_command: float | None = None
 
     def __post_init__(self):

@@ -29,7 +29,9 @@ def episode(seed: int, success: bool, outcome: str = "", anomalous: bool = False
             "detection_delay_steps": None if alarm is None or not anomalous else max(alarm - 5, 0),
             "first_alarm_step": alarm, "gt_cleared_step": 30 if anomalous else None, "first_release_step": None,
             "false_alarm_onsets": false_onsets, "anomaly_types": ["bowl_covered"] if anomalous else [],
-            "stages_run": stages or [], "first_alarm_cameras": ["observation.images.wrist"] if alarm else []}
+            "stages_run": stages or [], "first_alarm_cameras": ["observation.images.wrist"] if alarm else [],
+            "stage_attempts": {s: (stages or []).count(s) for s in ("ER1", "ER2", "ER3", "GIVE_UP")},
+            "last_stage": (stages or ["NONE"])[-1]}
 
 
 def write_bench(out: Path) -> dict:

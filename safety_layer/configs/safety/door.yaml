@@ -49,7 +49,7 @@ gripper:
   enabled: true
   # The door's Panda starts with its gripper open (the bowl's starts closed on the apple): without this
   # the filter closed it on the first step and the opening after it began a release pause
-  # (docs/decisions/0030-door-gripper-start.md).
+  # (docs/decisions/0030-gripper-start.md).
   start_command: 1.0
 # The bowl's ladder (docs/decisions/0009-recovery-ladder.md, 0020-hold-until-reset.md). Holding still
 # also lets the door env's perception take a fresh handle fix (it looks only while the arm is still).
