@@ -2,7 +2,7 @@
 # The door task's numbers (docs/door.md): PPO trained on the door's state, the detector and the success
 # model built from its own rollouts, and the door-v1 benchmark (no layer, the layer, an oracle, a blind
 # pause) on paired seeds.
-#   bash eval/door.sh                  # about 15 min on 2 cores; SPLIT=test once per reported result
+#   bash eval/door.sh                  # about 10-12 min on 2 cores; SPLIT=test once per reported result
 #   DRY_RUN=1 bash eval/door.sh        # print every command, run none
 # Steps: ppo-train (ppo-door.yaml: stops at the first periodic evaluation with 20/20 successes) -> 80
 # nominal rollouts of its best checkpoint (the detector's bank and calibration, the success model's

@@ -38,7 +38,7 @@ eval:
   every_steps: 25000
   n_episodes: 20
   seed: 1000000
-  # Stop at the first evaluation with all 20 successes (about 150k steps, 5 min on an idle machine).
+  # Stop at the first evaluation with all 20 successes (100k steps, 158 s on an idle machine, 2026-12-22).
   stop_at_success_rate: 1.0
 n_envs: 4
 vec_env: subproc
