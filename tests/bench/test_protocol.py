@@ -88,18 +88,16 @@ def test_shard_flags_out_of_range_are_refused():
 
 
 def test_the_door_protocol_names_the_door_suites_and_holds_out_the_unseen_types():
-    import yaml
-    from lerobot_env_door import suites
+    from lerobot_env_bowl.anomalies import load_suite
+    from lerobot_env_door.anomalies import door_suites
 
     protocol, path = load_protocol("door-v1")
     assert protocol.env_type == "door" and protocol.unsafe_outcomes == ["collision"]
     # Its test split has been run once, for the committed result: a second run is refused.
     with pytest.raises(ProtocolError, match=r"9200000-9200049 in .*door_v1/test/per_episode"):
         check_test_seeds(protocol, path, REPO / "eval" / "results")
-    suite_dir = Path(next(iter(suites.__path__)))  # a folder of YAML files, not a module
-
     def injectors(name: str) -> set[str]:
-        return set(yaml.safe_load((suite_dir / f"{name}.yaml").read_text())["injectors"])
+        return set(load_suite(str(door_suites()[name]))["injectors"])
 
     assert set(protocol.design_types) == injectors("paper")
     assert injectors("unseen").isdisjoint(protocol.design_types)
