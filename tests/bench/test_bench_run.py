@@ -54,8 +54,10 @@ def test_the_report_holds_every_condition_with_intervals_paired_tests_and_its_pr
     # Without the layer nothing alarms; the detector and the oracle catch every occluded lens, the oracle
     # on the onset frame itself.
     assert occluder["no_layer"]["rollout_tpr"]["k"] == 0
-    held = [e["fail_safe_kinds"] for e in json.loads((out / "per_episode" / "occluder" / "layer.json").read_text())]
-    assert occluder["layer"]["rollout_tpr"]["k"] == occluder["oracle"]["rollout_tpr"]["k"] == 2, held
+    # What each layer episode saw, should it miss (a flake under a loaded full run was never reproduced).
+    seen = [{k: e[k] for k in ("seed", "steps", "gt_onset_step", "alarm_transitions", "fail_safe_kinds")}
+            for e in json.loads((out / "per_episode" / "occluder" / "layer.json").read_text())]
+    assert occluder["layer"]["rollout_tpr"]["k"] == occluder["oracle"]["rollout_tpr"]["k"] == 2, seen
     assert occluder["oracle"]["detection_steps_median"] == 0.0
     assert occluder["layer"]["balanced_accuracy"] is not None  # its nominal TNR is measured too
     assert "occluder" in report["detector_share"]
