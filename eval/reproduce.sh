@@ -70,7 +70,7 @@ build() {  # POLICY [env flags...]: checkpoint, nominal rollouts, success model 
         --config_path=safety_layer/configs/detector/cpu-small-bowl.yaml \
         --dataset.repo_id=local/bowl_expert --dataset.root="$DATA/bowl_expert" \
         --rollouts.repo_id=local/policy_nominal --rollouts.root="$dir/nominal_rollouts" \
-        --threshold.calibration_fraction=0.5 \
+        --threshold.calibration_fraction=0.5 --compare_without_finetuning=true \
         --val.repo_id=local/bowl_expert_paper_val --val.root="$DATA/bowl_expert_paper_val" \
         --test.repo_id=local/bowl_expert_paper_test --test.root="$DATA/bowl_expert_paper_test" \
         --progress=false --output_dir="$dir/detector"
