@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "detector"))
 from detector_kit import make_detector  # noqa: E402
 
 
-def build_artifacts(root: Path, seed: int = 3) -> tuple[Path, Path]:
+def build_artifacts(root: Path, seed: int = 3, feature_layer: str = "layer4") -> tuple[Path, Path]:
     """(policy dir, detector dir). The detector's threshold sits at 3x its largest nominal score."""
     robot = BowlSim(BowlSimConfig(image_size=IMAGE_SIZE, seed=seed))
     robot.connect()
@@ -29,7 +29,7 @@ def build_artifacts(root: Path, seed: int = 3) -> tuple[Path, Path]:
     finally:
         robot.disconnect()
     bank = np.stack(frames)
-    detector = make_detector(bank[::2], image_size=IMAGE_SIZE)
+    detector = make_detector(bank[::2], image_size=IMAGE_SIZE, feature_layer=feature_layer)
     detector.threshold = float(3 * max(detector.score(bank[1::2]).max(), 1e-3))
     detector.save_pretrained(root / "detector")
     return save_tiny_act(root / "policy", IMAGE_SIZE, centre), root / "detector"

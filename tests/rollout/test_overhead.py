@@ -29,14 +29,15 @@ def test_the_guards_own_work_stays_within_budget_beside_a_policy(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("stride", [1, 5])
-def test_overhead_with_a_real_detector(tmp_path, stride):
+@pytest.mark.parametrize(("stride", "feature_layer"), [(1, "layer4"), (5, "layer4"), (1, "layer2")])
+def test_overhead_with_a_real_detector(tmp_path, stride, feature_layer):
     """Prints ms per tick with and without the layer (a random-init ResNet-18 detector at 32 px, in
-    process; ACT's chunk is 5 steps, so stride 5 scores the frames it plans on)."""
-    policy, detector_dir = build_artifacts(tmp_path)
+    process, its features from the last stage or from layer2 as cpu-small's; ACT's chunk is 5 steps, so
+    stride 5 scores the frames it plans on)."""
+    policy, detector_dir = build_artifacts(tmp_path, feature_layer=feature_layer)
     args = [*rollout_args(policy), f"--layer.detection_stride={stride}"]
     without = measure(args, None, ticks=90, guarded=False)
     with_layer = measure(args, load_detector(detector_dir), ticks=90, guarded=True)
-    print(json.dumps({"stride": stride, "without": without, "with": with_layer,
+    print(json.dumps({"stride": stride, "feature_layer": feature_layer, "without": without, "with": with_layer,
                       "ratio_ab": with_layer["tick_ms"] / without["tick_ms"]}))
     assert with_layer["outcomes"].get("POLICY_ACTION", 0) > 0
