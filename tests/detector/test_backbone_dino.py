@@ -142,8 +142,11 @@ def test_dino_up_to_the_feature_layer_trains_those_stages_in_place_and_leaves_th
     before = copy.deepcopy(trunk.state_dict())
     frames = np.random.default_rng(0).integers(0, 256, (16, 32, 32, 3), dtype=np.uint8)
     cfg = DinoConfig(epochs=1, batch_size=8, n_local_views=1, output_dim=64, head_hidden_dim=32, bottleneck_dim=16)
-    history = train_dino(trunk.up_to_feature_layer(), 64, frames, 32, cfg, torch.device("cpu"), progress=False)
+    view = trunk.up_to_feature_layer()
+    history = train_dino(view, 64, frames, 32, cfg, torch.device("cpu"), progress=False)
     assert history["steps"] == 2 and np.isfinite(history["epoch_losses"]).all()
     after = trunk.state_dict()
     changed = {k.split(".")[1] for k in before if not torch.equal(before[k], after[k])}
     assert changed == {"0", "1", "4"}  # conv1, bn1 and layer1 (body = conv1, bn1, relu, maxpool, layer1, ...)
+    x = torch.randn(2, 3, 32, 32)
+    torch.testing.assert_close(trunk.eval().features(x), view(x))

@@ -1,7 +1,8 @@
 # CPU default (2 cores): resnet18 from random init (ImageNet weights cannot be downloaded offline),
-# DINO fine-tuned on the nominal frames at the cameras' 128 px, as far as the bank's layer2. The bank holds pooled layer2 features:
-# on the bowl paper suite they separate anomalies better than the final stage (frame AUROC 0.77 vs
-# 0.64 in a side-by-side probe), and scoring stops after layer2, about half the network.
+# DINO fine-tuned on the nominal frames at the cameras' 128 px, as far as the bank's layer2. The bank
+# holds pooled layer2 features: on the bowl paper suite they separate anomalies better than the final
+# stage (frame AUROC 0.77 vs 0.64 in a side-by-side probe), and scoring stops after layer2, about half
+# the network.
 camera_key: observation.images.wrist
 # The bowl scene's fixed camera sees the arm and the background in its upper half and the table in its
 # lower half. Judging the lower half only raised that camera's frame AUROC on the paper suite from 0.70
