@@ -1,9 +1,8 @@
 """torchvision ResNet trunks (pooled, fc removed) used as the detector's feature extractor.
 
-The memory bank may use the pooled output of an earlier stage than the last (PatchCore's practice:
-mid-level features keep more of the local appearance that anomalies change, and scoring stops there,
-which is cheaper). DINO then trains the trunk only that far, on that stage's pooled output: the stages
-after it would never be used (docs/decisions/0032-dino-to-the-feature-layer.md).
+DINO trains the whole trunk on its final pooled output; the memory bank may instead use the pooled
+output of an earlier stage (PatchCore's practice: mid-level features keep more of the local
+appearance that anomalies change, and scoring stops there, which is cheaper).
 """
 
 from pathlib import Path
@@ -15,7 +14,7 @@ from torch import nn
 
 FEATURE_LAYERS = ("layer1", "layer2", "layer3", "layer4")
 _STAGE_DIMS = {"resnet18": (64, 128, 256, 512), "resnet34": (64, 128, 256, 512), "resnet50": (256, 512, 1024, 2048)}
-ARCHS = tuple(_STAGE_DIMS)
+FEATURE_DIMS = {arch: dims[-1] for arch, dims in _STAGE_DIMS.items()}  # the final stage, which DINO trains on
 
 
 def _check_feature_layer(feature_layer: str) -> int:
@@ -33,8 +32,8 @@ INITS = ("random", "imagenet", "file")
 
 
 class ResNetTrunk(nn.Module):
-    """A ResNet without its classifier; `features` pools the output of `feature_layer`, running the
-    network only that far."""
+    """ResNet up to global average pooling: (B, 3, S, S) -> (B, 512 or 2048) for DINO; `features`
+    pools the output of `feature_layer` instead, running the network only that far."""
 
     def __init__(self, resnet: torchvision.models.ResNet, feature_layer: str = "layer4"):
         super().__init__()
@@ -43,13 +42,11 @@ class ResNetTrunk(nn.Module):
         # body = conv1, bn1, relu, maxpool, layer1..layer4, avgpool
         self._feature_end = 4 + _check_feature_layer(feature_layer) + 1
 
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x).flatten(1)
+
     def features(self, x: torch.Tensor) -> torch.Tensor:
         return self.feature_map(x).mean(dim=(2, 3))
-
-    def up_to_feature_layer(self) -> nn.Module:
-        """The trunk as far as `feature_layer`, pooled, as a module (what DINO trains): a view that shares
-        this trunk's parameters, so training it trains them in place."""
-        return nn.Sequential(*self.body[: self._feature_end], nn.AdaptiveAvgPool2d(1), nn.Flatten())
 
     def feature_map(self, x: torch.Tensor) -> torch.Tensor:
         """`feature_layer`'s spatial output before pooling, (B, C, h, w): the patches of an anomaly map."""
@@ -60,8 +57,8 @@ def build_backbone(
     arch: str = "resnet18", init: str = "random", weights_path: str | None = None, feature_layer: str = "layer4"
 ) -> ResNetTrunk:
     """Builds the trunk; `imagenet` fails loudly offline rather than silently using random weights."""
-    if arch not in ARCHS:
-        raise ValueError(f"unknown backbone arch {arch!r}; choose one of {sorted(ARCHS)}")
+    if arch not in FEATURE_DIMS:
+        raise ValueError(f"unknown backbone arch {arch!r}; choose one of {sorted(FEATURE_DIMS)}")
     if init not in INITS:
         raise ValueError(f"unknown backbone init {init!r}; choose one of {INITS}")
     constructor = getattr(torchvision.models, arch)

@@ -33,7 +33,7 @@ from safety_layer.detector.artifact import (
     read_json,
 )
 from safety_layer.detector.backbone import (
-    ARCHS,
+    FEATURE_DIMS,
     FEATURE_LAYERS,
     ResNetTrunk,
     build_backbone,
@@ -250,8 +250,8 @@ class AnomalyDetector(DetectorMember):
     def _checked_config(cls, path: Path, cfg: dict, kind_params: dict, as_member: bool) -> int:
         """Checks the config's fields (`artifact`); returns the bank's feature dimension they imply."""
         arch, layer = field(path, cfg, "arch"), cfg.get("feature_layer", "layer4")
-        if arch not in ARCHS:
-            raise fail(path, "arch", f"is {arch!r}; known backbones: {sorted(ARCHS)}")
+        if arch not in FEATURE_DIMS:
+            raise fail(path, "arch", f"is {arch!r}; known backbones: {sorted(FEATURE_DIMS)}")
         if layer not in FEATURE_LAYERS:
             raise fail(path, "feature_layer", f"is {layer!r}; choose one of {FEATURE_LAYERS}")
         frame_hw = field(path, cfg, "frame_hw")

@@ -7,7 +7,7 @@ flag (the CLI runs it on the parsed configuration).
 import math
 from dataclasses import dataclass, field
 
-from safety_layer.detector.backbone import ARCHS, FEATURE_LAYERS, INITS
+from safety_layer.detector.backbone import FEATURE_DIMS, FEATURE_LAYERS, INITS
 from safety_layer.detector.bank import INDEX_TYPES
 from safety_layer.detector.dino import DinoConfig
 from safety_layer.detector.patch_bank import SAMPLINGS
@@ -195,7 +195,7 @@ def check_ranges(cfg: "TrainDetectorConfig") -> None:
     rules = {
         "batch_size": (cfg.batch_size, _count(1)), "num_threads": (cfg.num_threads, _count(1, optional=True)),
         "camera_workers": (cfg.camera_workers, _count(1)),
-        "backbone.arch": (b.arch, _one_of(sorted(ARCHS))), "backbone.init": (b.init, _one_of(INITS)),
+        "backbone.arch": (b.arch, _one_of(sorted(FEATURE_DIMS))), "backbone.init": (b.init, _one_of(INITS)),
         "backbone.feature_layer": (b.feature_layer, _one_of(FEATURE_LAYERS)),
         "backbone.image_size": (b.image_size, _count(1)),
         "dino.epochs": (d.epochs, _count(1)), "dino.batch_size": (d.batch_size, _count(1)),

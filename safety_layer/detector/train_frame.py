@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from safety_layer.detector.backbone import ResNetTrunk, build_backbone, feature_dim
+from safety_layer.detector.backbone import FEATURE_DIMS, ResNetTrunk, build_backbone, feature_dim
 from safety_layer.detector.bank import MemoryBank, k_center_greedy
 from safety_layer.detector.calibration import Calibration, calibrate
 from safety_layer.detector.data import FrameSet
@@ -137,8 +137,7 @@ def train_frame_member(cfg: TrainDetectorConfig, camera_key: str, frames: SplitF
         baseline, _ = _build_detector(copy.deepcopy(backbone), cfg, camera_key, bank_frames, frame_hw, device)
         without, baseline_backbone = _evaluate(baseline, cfg, frames), baseline.backbone
     if cfg.dino.enabled:
-        dino = train_dino(backbone.up_to_feature_layer(), feature_dim(cfg.backbone.arch, cfg.backbone.feature_layer),
-                          crop_roi(bank.frames, roi),
+        dino = train_dino(backbone, FEATURE_DIMS[cfg.backbone.arch], crop_roi(bank.frames, roi),
                           cfg.backbone.image_size, cfg.dino, device, cfg.seed, cfg.progress)
         timings["dino_s"] = dino["seconds"]
     det, bank_timings = _build_detector(backbone, cfg, camera_key, bank_frames, frame_hw, device)

@@ -26,7 +26,7 @@ def test_weights_file_init_round_trips(tmp_path):
     save_file(source.state_dict(), str(tmp_path / "trunk.safetensors"))
     loaded = build_backbone("resnet18", "file", str(tmp_path / "trunk.safetensors")).eval()
     x = torch.randn(2, 3, 64, 64)
-    torch.testing.assert_close(loaded.features(x), source.features(x))
+    torch.testing.assert_close(loaded(x), source(x))
     with pytest.raises(ValueError, match="does not fit"):
         save_file({"conv1.weight": torch.zeros(1)}, str(tmp_path / "bad.safetensors"))
         build_backbone("resnet18", "file", str(tmp_path / "bad.safetensors"))
@@ -132,21 +132,3 @@ def test_dino_augmentations_that_imitate_anomalies_can_be_turned_off():
     assert all(torch.allclose(v, kept[0], atol=1e-4) and float(v.std(dim=(1, 2)).max()) < 1e-4 for v in kept)
     jittered = _global_views(DinoConfig(n_local_views=0), uniform)
     assert any(not torch.allclose(v[:, 0, 0], kept[0][:, 0, 0], atol=1e-2) for v in jittered)
-
-
-def test_dino_up_to_the_feature_layer_trains_those_stages_in_place_and_leaves_the_rest():
-    """The view that DINO trains shares the trunk's parameters: its stages change, later ones stay as
-    built, and the trunk's features come from the trained stages."""
-    torch.manual_seed(0)
-    trunk = build_backbone("resnet18", "random", feature_layer="layer1")
-    before = copy.deepcopy(trunk.state_dict())
-    frames = np.random.default_rng(0).integers(0, 256, (16, 32, 32, 3), dtype=np.uint8)
-    cfg = DinoConfig(epochs=1, batch_size=8, n_local_views=1, output_dim=64, head_hidden_dim=32, bottleneck_dim=16)
-    view = trunk.up_to_feature_layer()
-    history = train_dino(view, 64, frames, 32, cfg, torch.device("cpu"), progress=False)
-    assert history["steps"] == 2 and np.isfinite(history["epoch_losses"]).all()
-    after = trunk.state_dict()
-    changed = {k.split(".")[1] for k in before if not torch.equal(before[k], after[k])}
-    assert changed == {"0", "1", "4"}  # conv1, bn1 and layer1 (body = conv1, bn1, relu, maxpool, layer1, ...)
-    x = torch.randn(2, 3, 32, 32)
-    torch.testing.assert_close(trunk.eval().features(x), view(x))

@@ -1,8 +1,7 @@
 # CPU default (2 cores): resnet18 from random init (ImageNet weights cannot be downloaded offline),
-# DINO fine-tuned on the nominal frames at the cameras' 128 px, as far as the bank's layer2. The bank
-# holds pooled layer2 features: on the bowl paper suite they separate anomalies better than the final
-# stage (frame AUROC 0.77 vs 0.64 in a side-by-side probe), and scoring stops after layer2, about half
-# the network.
+# DINO fine-tuned on the nominal frames at the cameras' 128 px. The bank holds pooled layer2 features:
+# on the bowl paper suite they separate anomalies better than the final stage (frame AUROC 0.77 vs
+# 0.64 in a side-by-side probe), and scoring stops after layer2, about half the network.
 camera_key: observation.images.wrist
 # The bowl scene's fixed camera sees the arm and the background in its upper half and the table in its
 # lower half. Judging the lower half only raised that camera's frame AUROC on the paper suite from 0.70
@@ -29,9 +28,10 @@ num_threads: 1
 # The camera members train side by side, one process per core: cpu-small-bowl's 200 expert episodes took
 # 812 s instead of 1372 s, the same artifacts byte for byte (docs/decisions/0031-camera-workers.md).
 camera_workers: 2
-# The same trunk without fine-tuning, scored on every split beside it, costs each camera member a second
-# bank pass and evaluation (about 100 s of the wrist member's); --compare_without_finetuning=true measures
-# what DINO buys (docs/decisions/0032-dino-to-the-feature-layer.md).
+# The same trunk without fine-tuning, scored on every split beside it (a second bank pass and evaluation
+# per member), took cpu-small-bowl from 647 s to 812 s and trains nothing the detector keeps;
+# --compare_without_finetuning=true measures what DINO buys
+# (docs/decisions/0032-dino-head-and-comparison-pass.md).
 compare_without_finetuning: false
 backbone:
   arch: resnet18
@@ -50,8 +50,7 @@ dino:
   warmup_teacher_temp: 0.04
   teacher_temp: 0.07
   warmup_teacher_temp_epochs: 3
-  # 75 DINO steps at 128 px on the trunk up to layer2: about 5 min per camera member, side by side on an
-  # idle 2-core machine (0032).
+  # 75 DINO steps at 128 px: about 7.5 min per camera member, side by side on an idle 2-core machine.
   max_frames: 800
 bank:
   index: exact
