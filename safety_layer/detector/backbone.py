@@ -41,16 +41,19 @@ class ResNetTrunk(nn.Module):
         self.feature_layer = feature_layer
         # body = conv1, bn1, relu, maxpool, layer1..layer4, avgpool
         self._feature_end = 4 + _check_feature_layer(feature_layer) + 1
+        # channels_last: oneDNN's convolutions ran a DINO step 1.2x and the pooled-feature pass 1.25-1.3x
+        # faster than in the default layout on this CPU (docs/decisions/0033-channels-last.md).
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.body(x).flatten(1)
+        return self.body(x.contiguous(memory_format=torch.channels_last)).flatten(1)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         return self.feature_map(x).mean(dim=(2, 3))
 
     def feature_map(self, x: torch.Tensor) -> torch.Tensor:
         """`feature_layer`'s spatial output before pooling, (B, C, h, w): the patches of an anomaly map."""
-        return self.body[: self._feature_end](x)
+        return self.body[: self._feature_end](x.contiguous(memory_format=torch.channels_last))
 
 
 def build_backbone(

@@ -122,7 +122,7 @@ def require_local_dataset(root: str | Path | None, what: str = "the dataset root
 
 def load_frames(
     repo_id: str, root: str | Path | None, camera_key: str, episodes: list[int] | None = None,
-    video_backend: str = "pyav", progress: bool = True, state_key: str = STATE_KEY,
+    video_backend: str = "torchcodec", progress: bool = True, state_key: str = STATE_KEY,
 ) -> FrameSet:
     """Loads every frame of `camera_key` (uint8 HWC) with labels, and the `state_key` column when the
     dataset has it; clear errors for unusable datasets."""

@@ -189,38 +189,61 @@ def _train_camera(cfg: TrainDetectorConfig, camera_key: str, device: torch.devic
     return member, split_frames, shared
 
 
-def _train_camera_alone(cfg: TrainDetectorConfig, camera_key: str) -> tuple[TrainedMember, SplitFrames, _SharedSplits]:
-    """`_train_camera` in a worker process of its own: its threads, device and splits set up as the
-    parent's would be, so it trains the member a sequential run would."""
+def _train_camera_members(cfg: TrainDetectorConfig, camera_key: str, device: torch.device,
+                          shared: _SharedSplits | None = None
+                          ) -> tuple[dict[str, TrainedMember], SplitFrames, _SharedSplits]:
+    """`_train_camera`, then the temporal and sharpness members `cfg` puts on that camera: they need only
+    its trunk and frames, so a worker trains them while another camera's frame member is still training
+    (docs/decisions/0033-channels-last.md). Returns the members by member name."""
+    member, frames, shared = _train_camera(cfg, camera_key, device, shared)
+    members = {camera_key: member}
+    if cfg.motion.camera_key == camera_key:
+        log.info("training the temporal member of camera %s", camera_key)
+        members[motion_member_name(camera_key)] = train_motion_member(cfg, member, frames)
+    if cfg.sharpness.camera_key == camera_key:
+        log.info("fitting the sharpness member of camera %s", camera_key)
+        members[sharpness_member_name(camera_key)] = train_sharpness_member(cfg, member, frames)
+    return members, frames, shared
+
+
+def _train_camera_alone(cfg: TrainDetectorConfig, camera_key: str
+                        ) -> tuple[dict[str, TrainedMember], SplitFrames, _SharedSplits]:
+    """`_train_camera_members` in a worker process of its own: its threads, device and splits set up as
+    the parent's would be, so it trains the members a sequential run would."""
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
-    return _train_camera(cfg, camera_key, resolve_device(cfg.device))
+    return _train_camera_members(cfg, camera_key, resolve_device(cfg.device))
 
 
 def _train_cameras(cfg: TrainDetectorConfig, keys: list[str], device: torch.device
                    ) -> tuple[dict[str, TrainedMember], dict[str, SplitFrames]]:
-    """Each camera's frame member, on episode splits drawn from the first camera's frames: one after
+    """Each camera's members, on episode splits drawn from the first camera's frames: one camera after
     another, or with `cfg.camera_workers` > 1 side by side in worker processes. The members are the same
     either way: a worker draws the splits from the same episodes with the same seed, and that its
-    camera's frames are the first camera's is checked as in the sequential run."""
-    members: dict[str, TrainedMember] = {}
+    camera's frames are the first camera's is checked as in the sequential run. The frame members come
+    first, in camera order, then the temporal member, then the sharpness member."""
+    by_camera: dict[str, dict[str, TrainedMember]] = {}
     frames: dict[str, SplitFrames] = {}
     if cfg.camera_workers == 1:
         shared = None
         for key in keys:
             log.info("training the detector of camera %s", key)
-            members[key], frames[key], shared = _train_camera(cfg, key, device, shared)
-        return members, frames
-    workers = min(cfg.camera_workers, len(keys))
-    log.info("training the detectors of cameras %s, %d at a time", keys, workers)
-    # forkserver: a forked child of a process whose torch already ran threads can deadlock.
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
-        results = dict(zip(keys, pool.map(_train_camera_alone, [cfg] * len(keys), keys), strict=True))
-    first = results[keys[0]][2]
-    for key in keys:
-        members[key], frames[key], shared = results[key]
-        first.check_same_frames(key, shared.frame_indices)
-    return members, frames
+            by_camera[key], frames[key], shared = _train_camera_members(cfg, key, device, shared)
+    else:
+        workers = min(cfg.camera_workers, len(keys))
+        log.info("training the detectors of cameras %s, %d at a time", keys, workers)
+        # forkserver: a forked child of a process whose torch already ran threads can deadlock.
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+            results = dict(zip(keys, pool.map(_train_camera_alone, [cfg] * len(keys), keys), strict=True))
+        first = results[keys[0]][2]
+        for key in keys:
+            by_camera[key], frames[key], shared = results[key]
+            first.check_same_frames(key, shared.frame_indices)
+    trained = {name: member for members in by_camera.values() for name, member in members.items()}
+    order = [*keys, *(name(key) for name, key in ((motion_member_name, cfg.motion.camera_key),
+                                                  (sharpness_member_name, cfg.sharpness.camera_key))
+                      if key is not None)]
+    return {name: trained[name] for name in order}, frames
 
 
 def train_detector(cfg: TrainDetectorConfig) -> TrainedDetector:
@@ -264,14 +287,6 @@ def train_multi_camera(cfg: TrainDetectorConfig) -> TrainedDetector:
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     members, frames = _train_cameras(cfg, keys, resolve_device(cfg.device))
-    if cfg.motion.camera_key is not None:
-        key = cfg.motion.camera_key
-        log.info("training the temporal member of camera %s", key)
-        members[motion_member_name(key)] = train_motion_member(cfg, members[key], frames[key])
-    if cfg.sharpness.camera_key is not None:
-        key = cfg.sharpness.camera_key
-        log.info("fitting the sharpness member of camera %s", key)
-        members[sharpness_member_name(key)] = train_sharpness_member(cfg, members[key], frames[key])
     det, report = train_ensemble(cfg, members, frames)
     return TrainedDetector(det, report, {name: m.report for name, m in members.items()}, frames[keys[0]].val_test)
 

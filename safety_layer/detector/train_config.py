@@ -20,7 +20,9 @@ class DatasetSpec:
     repo_id: str | None = None
     root: str | None = None
     episodes: list[int] | None = None
-    video_backend: str = "pyav"
+    # torchcodec decoded the recommended detector's datasets to the same pixels as pyav, 1.4-2.3x faster
+    # (docs/decisions/0033-channels-last.md).
+    video_backend: str = "torchcodec"
 
 
 @dataclass

@@ -23,7 +23,8 @@ def test_imagenet_init_fails_loudly_without_weights(monkeypatch):
 def test_weights_file_init_round_trips(tmp_path):
     torch.manual_seed(0)
     source = build_backbone("resnet18", "random").eval()
-    save_file(source.state_dict(), str(tmp_path / "trunk.safetensors"))
+    # The trunk keeps its convolutions channels_last; safetensors stores dense tensors.
+    save_file({k: v.contiguous() for k, v in source.state_dict().items()}, str(tmp_path / "trunk.safetensors"))
     loaded = build_backbone("resnet18", "file", str(tmp_path / "trunk.safetensors")).eval()
     x = torch.randn(2, 3, 64, 64)
     torch.testing.assert_close(loaded(x), source(x))

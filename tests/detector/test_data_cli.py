@@ -286,7 +286,11 @@ def test_cli_trains_one_detector_per_camera_and_calibrates_their_combination(syn
 
 def test_cameras_trained_side_by_side_give_the_members_trained_one_after_another(synth_video_datasets, tmp_path):
     nominal, val = synth_video_datasets
-    args = [f"--dataset.root={nominal}", f"--val.root={val}", f"--camera_keys=[{CAM},observation.images.scene]",
+    scene = "observation.images.scene"
+    # Each worker also trains the temporal or sharpness member of its camera.
+    args = [f"--dataset.root={nominal}", f"--val.root={val}", f"--camera_keys=[{CAM},{scene}]",
+            f"--motion.camera_key={scene}", "--motion.lag=2", f"--sharpness.camera_key={CAM}",
+            "--sharpness.false_alarm_rate=0.1",
             "--backbone.image_size=32", "--dino.epochs=1", "--dino.batch_size=8", "--dino.max_frames=16",
             "--dino.n_local_views=0", "--dino.output_dim=256", "--threshold.false_alarm_rate=0.25",
             "--num_threads=1", "--progress=false"]
@@ -296,9 +300,12 @@ def test_cameras_trained_side_by_side_give_the_members_trained_one_after_another
                                                        f"--output_dir={tmp_path / str(workers)}"])
         detectors[workers] = load_detector(run(cfg))
     one, two = detectors[1], detectors[2]
-    assert list(one.members) == list(two.members) and one.normalizers == two.normalizers
-    assert one.threshold == two.threshold
+    assert list(one.members) == list(two.members) == [CAM, scene, f"{scene}_motion", f"{CAM}_sharpness"]
+    assert one.normalizers == two.normalizers and one.threshold == two.threshold
+    np.testing.assert_array_equal(one.members[f"{CAM}_sharpness"].mean, two.members[f"{CAM}_sharpness"].mean)
     for key, member in one.members.items():
+        if isinstance(member, SharpnessDetector):
+            continue
         torch.testing.assert_close(member.bank.features, two.members[key].bank.features, rtol=0, atol=0)
         for name, tensor in member.backbone.state_dict().items():
             torch.testing.assert_close(tensor, two.members[key].backbone.state_dict()[name], rtol=0, atol=0)

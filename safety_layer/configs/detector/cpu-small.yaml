@@ -50,7 +50,7 @@ dino:
   warmup_teacher_temp: 0.04
   teacher_temp: 0.07
   warmup_teacher_temp_epochs: 3
-  # 75 DINO steps at 128 px: about 7.5 min per camera member, side by side on an idle 2-core machine.
+  # 75 DINO steps at 128 px: about 6.8 min per camera member, side by side on an idle 2-core machine.
   max_frames: 800
 bank:
   index: exact
