@@ -240,9 +240,11 @@ def _train_cameras(cfg: TrainDetectorConfig, keys: list[str], device: torch.devi
             by_camera[key], frames[key], shared = results[key]
             first.check_same_frames(key, shared.frame_indices)
     trained = {name: member for members in by_camera.values() for name, member in members.items()}
-    order = [*keys, *(name(key) for name, key in ((motion_member_name, cfg.motion.camera_key),
-                                                  (sharpness_member_name, cfg.sharpness.camera_key))
-                      if key is not None)]
+    order = list(keys)
+    if cfg.motion.camera_key is not None:
+        order.append(motion_member_name(cfg.motion.camera_key))
+    if cfg.sharpness.camera_key is not None:
+        order.append(sharpness_member_name(cfg.sharpness.camera_key))
     return {name: trained[name] for name in order}, frames
 
 
