@@ -4,7 +4,8 @@ training step as `train_dino` runs it, and the bank's pooled-feature pass at bat
     uv run python eval/bench_memory_format.py [--threads 1] [--repeats 6] [--out FILE.json]
 
 The formats alternate, one repeat of each in turn, so that load from other jobs falls on both alike;
-the ratio of medians is what to read (docs/decisions/0033-channels-last.md).
+the ratio of medians is what to read (docs/decisions/0033-channels-last.md). The trunks are plain
+torchvision ResNets: `ResNetTrunk` itself always runs channels_last.
 """
 
 import argparse
@@ -16,10 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torchvision
 from lightly.loss import DINOLoss
 from lightly.models.modules import DINOProjectionHead
+from torch import nn
 
-from safety_layer.detector.backbone import FEATURE_DIMS, build_backbone
+from safety_layer.detector.backbone import FEATURE_DIMS, FEATURE_LAYERS
 from safety_layer.detector.dino import DinoConfig, _BackboneWithHead, _MultiViewFrames, make_transform
 
 FORMATS = {"contiguous": torch.contiguous_format, "channels_last": torch.channels_last}
@@ -31,10 +34,17 @@ def dino_views(cfg: DinoConfig, image_size: int, batch_size: int) -> list[torch.
     return [torch.stack(views) for views in zip(*(dataset[i] for i in range(batch_size)), strict=True)]
 
 
+def plain_trunk(arch: str, feature_layer: str = "layer4") -> nn.Sequential:
+    """The ResNet as far as `feature_layer`, pooled: conv1, bn1, relu, maxpool, the stages, then the mean."""
+    children = list(getattr(torchvision.models, arch)(weights=None).children())
+    return nn.Sequential(*children[: 4 + FEATURE_LAYERS.index(feature_layer) + 1], nn.AdaptiveAvgPool2d(1),
+                         nn.Flatten())
+
+
 def dino_step(arch: str, cfg: DinoConfig, views: list[torch.Tensor], memory_format: torch.memory_format):
     """A closure running one DINO update (teacher forward, student forward and backward, AdamW)."""
     torch.manual_seed(0)
-    backbone = build_backbone(arch, "random")
+    backbone = plain_trunk(arch)
     dim = FEATURE_DIMS[arch]
     student = _BackboneWithHead(backbone, DINOProjectionHead(dim, cfg.head_hidden_dim, cfg.bottleneck_dim,
                                                              cfg.output_dim, freeze_last_layer=1))
@@ -60,12 +70,12 @@ def dino_step(arch: str, cfg: DinoConfig, views: list[torch.Tensor], memory_form
 
 def feature_pass(arch: str, feature_layer: str, image_size: int, batch_size: int,
                  memory_format: torch.memory_format):
-    backbone = build_backbone(arch, "random", feature_layer=feature_layer).eval().to(memory_format=memory_format)
+    backbone = plain_trunk(arch, feature_layer).eval().to(memory_format=memory_format)
     images = torch.rand(batch_size, 3, image_size, image_size).contiguous(memory_format=memory_format)
 
     def run() -> None:
         with torch.inference_mode():
-            backbone.features(images)
+            backbone(images)
 
     return run
 
