@@ -47,6 +47,9 @@ def save_detector(path: Path) -> None:
     """A real AnomalyDetector (random ResNet-18) on the wrist camera with a bank of 30 nominal frames,
     its threshold halfway between held-out nominal frames and a covered lens (as tests/safety/test_eval.py)."""
     frames = np.stack([ReachEnv().reset(seed=s)[0]["pixels"]["wrist"] for s in range(40)])
+    # A fixed init: drawn from the global RNG, the trunk depended on the tests run before it, and in some
+    # full runs its threshold let the occluded lens pass.
+    torch.manual_seed(0)
     det = AnomalyDetector(build_backbone("resnet18", "random"), MemoryBank.from_raw_features(torch.zeros(2, 512)),
                           arch="resnet18", camera_key="observation.images.wrist", frame_hw=(16, 16),
                           image_size=32, debounce_n=2, debounce_m=2)

@@ -270,6 +270,7 @@ def reach_detector(camera: str, bank_frames: np.ndarray):
     from safety_layer.detector.backbone import build_backbone
     from safety_layer.detector.bank import MemoryBank
 
+    torch.manual_seed(0)  # a fixed init, whatever the tests before drew from the global RNG
     det = AnomalyDetector(build_backbone("resnet18", "random"), MemoryBank.from_raw_features(torch.zeros(2, 512)),
                           arch="resnet18", camera_key=f"observation.images.{camera}", frame_hw=(16, 16),
                           image_size=32, debounce_n=2, debounce_m=2)
