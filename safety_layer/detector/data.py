@@ -120,9 +120,14 @@ def require_local_dataset(root: str | Path | None, what: str = "the dataset root
     return root
 
 
+# torchcodec decoded the recommended detector's datasets to the same pixels as pyav, 1.4-2.3x faster
+# (docs/decisions/0033-channels-last.md).
+VIDEO_BACKEND = "torchcodec"
+
+
 def load_frames(
     repo_id: str, root: str | Path | None, camera_key: str, episodes: list[int] | None = None,
-    video_backend: str = "torchcodec", progress: bool = True, state_key: str = STATE_KEY,
+    video_backend: str = VIDEO_BACKEND, progress: bool = True, state_key: str = STATE_KEY,
 ) -> FrameSet:
     """Loads every frame of `camera_key` (uint8 HWC) with labels, and the `state_key` column when the
     dataset has it; clear errors for unusable datasets."""

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from safety_layer.detector.backbone import FEATURE_DIMS, FEATURE_LAYERS, INITS
 from safety_layer.detector.bank import INDEX_TYPES
+from safety_layer.detector.data import VIDEO_BACKEND
 from safety_layer.detector.dino import DinoConfig
 from safety_layer.detector.patch_bank import SAMPLINGS
 
@@ -20,9 +21,7 @@ class DatasetSpec:
     repo_id: str | None = None
     root: str | None = None
     episodes: list[int] | None = None
-    # torchcodec decoded the recommended detector's datasets to the same pixels as pyav, 1.4-2.3x faster
-    # (docs/decisions/0033-channels-last.md).
-    video_backend: str = "torchcodec"
+    video_backend: str = VIDEO_BACKEND
 
 
 @dataclass
